@@ -23,8 +23,11 @@ if [ -f "$BOOTCFG" ] && ! grep -q '^dtparam=i2c_arm_baudrate=' "$BOOTCFG"; then
 fi
 
 id zodiaq >/dev/null 2>&1 || useradd --system --home-dir /var/lib/zodiaq --shell /usr/sbin/nologin zodiaq
+# The unit's SupplementaryGroups=: systemd refuses to start it (216/GROUP) if one is missing.
+# Raspberry Pi OS has all three (its udev rules give /dev/i2c-* to i2c, USB serial to dialout).
 for group in i2c dialout video; do
-  getent group "$group" >/dev/null && usermod -aG "$group" zodiaq
+  getent group "$group" >/dev/null || groupadd --system "$group"
+  usermod -aG "$group" zodiaq
 done
 
 # The venv sees the system packages so that picamera2 (Raspberry Pi OS apt only) is importable.
