@@ -1,24 +1,36 @@
-"""Run logs: the per-tick telemetry CSV, the JSON-lines event log, and reading the CSV back.
+"""Run logs: the per-tick telemetry CSV, the JSON-lines event log, run directories, reading back.
 
-Both writers run in the daemon's event-loop thread, so a telemetry row only goes into a large
-in-process buffer; the buffer reaches the OS every ``flush_s`` seconds of the caller's clock and on
-close (plus one fsync on close). Events are rare and are flushed one by one.
+Durability: telemetry rows collect in memory and reach the OS, whole rows only, every ``flush_s``
+of the caller's clock, each time followed by a sync (os.fsync unless a hook is given); every event
+is written and synced at once. A file on disk therefore always ends at a line end, except during
+one os.write, so a killed process leaves every complete line parseable; a failed write (a full
+disk) is cut back to the last line end before anything else is appended.
+
+Rotation: a log is a sequence of parts. ``telemetry.csv`` is the first; when a write would take a
+part past ``max_file_bytes`` it is fsynced and closed and the log continues in
+``telemetry-001.csv``, ``telemetry-002.csv``, ... (``events.jsonl``, ``events-001.jsonl``, ...).
+Every telemetry part starts with the header row, so each parses on its own; log_parts() lists
+them in write order. prune_old_runs() keeps a free-disk floor by deleting the oldest runs.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import io
 import json
 import logging
 import math
 import numbers
 import os
+import re
+import shutil
 import weakref
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from datetime import datetime
 from pathlib import Path
 from types import TracebackType
-from typing import IO, Any, Self
+from typing import Any, Self
 
 import numpy as np
 
@@ -38,8 +50,16 @@ TELEMETRY_COLUMNS: tuple[str, ...] = (
     *(f"thr_{i}" for i in range(1, 13)),
     "temp_c",
     "rh_pct",
+    "failsafes",
+    "fs_action",
+    *(f"health_{part}" for part in ("ms5837", "bno055", "sht31", "hat0", "hat1", "hat2", "modem")),
+    "driven_mask",
 )
-"""Columns every telemetry CSV starts with; thr_i = omega_i / omega_max of motor Mi (signed)."""
+"""Columns every telemetry CSV starts with; thr_i = omega_i / omega_max of motor Mi (signed), as
+commanded. failsafes: bitmask of latched failsafes (control/safety.py FailsafeKind bits);
+fs_action: the strongest failsafe action in force (NONE, SURFACE, ...); health_<part>: 0 ok,
+1 degraded (stale or recovering), 2 lost; driven_mask: bit i set when motor M(i+1)'s last write
+reached its HAT (what was really driven)."""
 
 TRUTH_COLUMNS: tuple[str, ...] = (
     "true_x_m",
@@ -53,9 +73,16 @@ TRUTH_COLUMNS: tuple[str, ...] = (
 
 EVENT_LEVELS: tuple[str, ...] = ("info", "warning", "error")
 
-_STRING_COLUMNS = frozenset({"mode"})
-# 64 KiB holds more than 10 s of rows at 20 Hz, so only flush() and close() reach the OS.
-_TELEMETRY_BUFFER_BYTES = 1 << 16
+_STRING_COLUMNS = frozenset({"mode", "fs_action"})
+DEFAULT_MAX_FILE_BYTES = 50 << 20
+"""Size (B) past which a log continues in its next part: 50 MiB."""
+
+Sync = Callable[[int], None]
+"""Makes what was written to a file descriptor durable; os.fsync by default."""
+
+# O_APPEND: after a failed write is cut back (ftruncate), the next write lands at the new end.
+_OPEN_FLAGS = os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_APPEND | os.O_CLOEXEC
+_RUN_DIR_NAME = re.compile(r"(\d{8}-\d{6})(?:-(\d+))?")  # as run_log_dir names them
 
 
 def _format_cell(value: float | str | None) -> str:
@@ -72,23 +99,159 @@ def _format_cell(value: float | str | None) -> str:
     raise TypeError(f"telemetry value {value!r} is not a number, a string or None")
 
 
-class _LogFile:
-    """An open log file that a close() (or a normal interpreter exit) fsyncs and closes."""
+def _part_path(first: Path, index: int) -> Path:
+    """Part `index` of the log whose first part is `first` (index 0 is `first` itself)."""
+    return first if index == 0 else first.with_name(f"{first.stem}-{index:03d}{first.suffix}")
 
-    _file: IO[str]
-    _finalizer: weakref.finalize
 
-    def _adopt(self, file: IO[str]) -> None:
-        self._file = file
-        # Rows still buffered reach the file at a normal interpreter exit even without close().
-        self._finalizer = weakref.finalize(self, file.close)
+def log_parts(first: Path | str) -> list[Path]:
+    """The existing parts of the log whose first part is `first` (e.g. run/telemetry.csv), in
+    write order: `first`, then <stem>-001<suffix>, <stem>-002<suffix>, ..."""
+    first = Path(first)
+    pattern = re.compile(re.escape(first.stem) + r"-(\d{3,})" + re.escape(first.suffix))
+    numbered: list[tuple[int, Path]] = []
+    if first.parent.is_dir():
+        for entry in first.parent.iterdir():
+            match = pattern.fullmatch(entry.name)
+            if match:
+                numbered.append((int(match[1]), entry))
+    return ([first] if first.exists() else []) + [path for _, path in sorted(numbered)]
+
+
+def _write_all(fd: int, data: bytes) -> None:
+    view = memoryview(data)
+    while view:  # os.write may write less than asked (a nearly full disk, a signal)
+        view = view[os.write(fd, view) :]
+
+
+def _close_fd(fd: int) -> None:
+    """fsync inline, then close: a deferred sync hook could find the descriptor closed."""
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+class _PartedFile:
+    """The open part of a log: append-only, whole lines, synced after every append, rotated by
+    size. Opening starts the log afresh: the first part is truncated, stale numbered parts of an
+    earlier log at the same path are removed."""
+
+    def __init__(
+        self,
+        first: Path,
+        header: bytes,
+        max_bytes: int,
+        sync: Sync | None,
+        on_rotate: Callable[[Path], None] | None,
+    ) -> None:
+        if max_bytes <= len(header):
+            raise ValueError(f"max_file_bytes must exceed the header ({len(header)} B)")
+        self._first = first
+        self._header = header
+        self._max_bytes = max_bytes
+        self._sync = os.fsync if sync is None else sync
+        self._on_rotate = on_rotate
+        first.parent.mkdir(parents=True, exist_ok=True)
+        for stale in log_parts(first):
+            if stale != first:
+                stale.unlink()
+        self._index = 0
+        self._fd = self._open(first)
+        self._size = len(header)  # bytes in the current part, always up to a line end
+        self._torn = False  # a failed write left part of a line after _size
+
+    @property
+    def path(self) -> Path:
+        """The part being written."""
+        return _part_path(self._first, self._index)
+
+    @property
+    def closed(self) -> bool:
+        return self._fd < 0
+
+    def _open(self, path: Path) -> int:
+        """Create path holding the header. It is written under a staging name and renamed, so a
+        part without its whole header (which would not parse) never appears, not even when the
+        process is killed in between; a failed write leaves no file."""
+        staging = path.with_name(f".{path.name}.new")
+        fd = os.open(staging, _OPEN_FLAGS, 0o666)
+        try:
+            _write_all(fd, self._header)
+            os.replace(staging, path)
+        except OSError:
+            os.close(fd)
+            staging.unlink(missing_ok=True)
+            raise
+        return fd
+
+    def _rotate(self) -> None:
+        """Continue in the next part; if it cannot be created, stay (retried at the next append)."""
+        fd = self._open(_part_path(self._first, self._index + 1))
+        old, self._fd = self._fd, fd
+        self._index += 1
+        self._size = len(self._header)
+        _close_fd(old)
+        if self._on_rotate is not None:
+            self._on_rotate(self.path)
+
+    def append(self, data: bytes) -> None:
+        """Write whole lines at the end and sync them, first rotating when they would take the
+        part past max_bytes (a part without lines takes them anyway). OSError propagates; the
+        part then still ends at its last complete line, or is cut back to it before the next
+        append."""
+        if self._torn:
+            os.ftruncate(self._fd, self._size)
+            self._torn = False
+        if self._size > len(self._header) and self._size + len(data) > self._max_bytes:
+            self._rotate()
+        try:
+            _write_all(self._fd, data)
+        except OSError:
+            self._torn = True
+            with contextlib.suppress(OSError):  # else the next append cuts it back
+                os.ftruncate(self._fd, self._size)
+                self._torn = False
+            raise
+        self._size += len(data)
+        self._sync(self._fd)
 
     def close(self) -> None:
-        """Flush, fsync once, close. Idempotent."""
-        if self._file.closed:
-            return
-        self._file.flush()
-        os.fsync(self._file.fileno())
+        """fsync inline and close. Idempotent."""
+        if self._fd >= 0:
+            fd, self._fd = self._fd, -1
+            _close_fd(fd)
+
+
+def _finish(file: _PartedFile, pending: list[bytes]) -> None:
+    """Write the pending lines, fsync, close: close(), or a normal interpreter exit without it."""
+    try:
+        if pending and not file.closed:
+            data = b"".join(pending)
+            pending.clear()
+            file.append(data)
+    finally:
+        file.close()
+
+
+class _Log:
+    """A log over a _PartedFile that close() (or a normal interpreter exit) finishes."""
+
+    _path: Path
+    _file: _PartedFile
+    _finalizer: weakref.finalize
+
+    def _adopt(self, file: _PartedFile, pending: list[bytes]) -> None:
+        self._file = file
+        self._finalizer = weakref.finalize(self, _finish, file, pending)
+
+    @property
+    def path(self) -> Path:
+        """The first part (the log's name); log_parts(path) lists all of them."""
+        return self._path
+
+    def close(self) -> None:
+        """Write what is pending, fsync, close. Idempotent."""
         self._finalizer()
 
     def __enter__(self) -> Self:
@@ -103,10 +266,27 @@ class _LogFile:
         self.close()
 
 
-class TelemetryLog(_LogFile):
-    """CSV with one row per control tick; header = TELEMETRY_COLUMNS + extra_columns."""
+class TelemetryLog(_Log):
+    """CSV with one row per control tick; header = TELEMETRY_COLUMNS + extra_columns, repeated at
+    the top of every part.
 
-    def __init__(self, path: Path, extra_columns: Sequence[str] = (), flush_s: float = 1.0) -> None:
+    Rows are held in memory and written (whole rows, one os.write) then synced every flush_s (s)
+    of the caller's clock, and on close. sync(fd) replaces os.fsync after each flush (e.g. to
+    hand it to a worker thread; rotation and close still fsync inline first, so a deferred sync
+    may meet a closed descriptor). A part is rotated before a flush would take it past
+    max_file_bytes (B); on_rotate(new_part) is called after each rotation (to prune old runs).
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        extra_columns: Sequence[str] = (),
+        flush_s: float = 1.0,
+        *,
+        max_file_bytes: int = DEFAULT_MAX_FILE_BYTES,
+        sync: Sync | None = None,
+        on_rotate: Callable[[Path], None] | None = None,
+    ) -> None:
         columns = (*TELEMETRY_COLUMNS, *extra_columns)
         duplicates = sorted({name for name in columns if columns.count(name) > 1})
         if duplicates:
@@ -119,19 +299,11 @@ class TelemetryLog(_LogFile):
         self._flush_s = float(flush_s)
         self._next_flush_s: float | None = None
         self._rows_written = 0
-        self._path.parent.mkdir(parents=True, exist_ok=True)
-        self._adopt(
-            open(  # noqa: SIM115 - lives as long as the log, closed in close()
-                self._path, "w", newline="", encoding="utf-8", buffering=_TELEMETRY_BUFFER_BYTES
-            )
-        )
-        self._writer = csv.writer(self._file, lineterminator="\n")
-        self._writer.writerow(columns)
-        self._file.flush()
-
-    @property
-    def path(self) -> Path:
-        return self._path
+        self._row_text = io.StringIO()
+        self._writer = csv.writer(self._row_text, lineterminator="\n")
+        self._pending: list[bytes] = []
+        header = self._csv_line(columns)
+        self._adopt(_PartedFile(self._path, header, max_file_bytes, sync, on_rotate), self._pending)
 
     @property
     def columns(self) -> tuple[str, ...]:
@@ -139,13 +311,23 @@ class TelemetryLog(_LogFile):
 
     @property
     def rows_written(self) -> int:
+        """Rows accepted by write() (those lost to a failed flush included)."""
         return self._rows_written
+
+    def _csv_line(self, cells: Sequence[str]) -> bytes:
+        self._writer.writerow(cells)
+        line = self._row_text.getvalue()
+        self._row_text.seek(0)
+        self._row_text.truncate()
+        return line.encode("utf-8")
 
     def write(self, now_s: float, row: Mapping[str, float | str | None]) -> None:
         """Append one row at now_s (caller's clock, s, also the flush clock). Missing keys give
         empty cells; t_s is row["t_s"] when given, else now_s, written with ms resolution.
 
-        Raises ValueError for a key that is not a column.
+        Raises ValueError for a key that is not a column, OSError when the flush due now fails
+        (its rows are dropped: memory stays bounded while a disk stays full; the next flush is
+        tried flush_s later).
         """
         if self._file.closed:
             raise ValueError(f"telemetry log {self._path} is closed")
@@ -159,16 +341,19 @@ class TelemetryLog(_LogFile):
             cells[self._index[key]] = _format_cell(value)
         t_s = row.get("t_s", now_s)
         cells[0] = "" if t_s is None else f"{float(t_s):.3f}"
-        self._writer.writerow(cells)
+        self._pending.append(self._csv_line(cells))
         self._rows_written += 1
         if self._next_flush_s is None or now_s >= self._next_flush_s:
-            self._file.flush()
             self._next_flush_s = now_s + self._flush_s
+            self.flush()
 
     def flush(self) -> None:
-        """Hand buffered rows to the OS (no fsync)."""
-        if not self._file.closed:
-            self._file.flush()
+        """Write the held rows and sync them; on OSError they are dropped and it propagates."""
+        if self._file.closed or not self._pending:
+            return
+        data = b"".join(self._pending)
+        self._pending.clear()
+        self._file.append(data)
 
 
 def _jsonable(value: Any) -> Any:
@@ -186,20 +371,26 @@ def _jsonable(value: Any) -> Any:
     return str(value)
 
 
-class EventLog(_LogFile):
-    """JSON lines: {"t_s", "level", "kind", "msg", **extra}; each event is flushed at once."""
+class EventLog(_Log):
+    """JSON lines: {"t_s", "level", "kind", "msg", **extra}; each event is written and synced at
+    once (sync as for TelemetryLog). Parts rotate by max_file_bytes (B) as for TelemetryLog."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(
+        self,
+        path: Path,
+        *,
+        max_file_bytes: int = DEFAULT_MAX_FILE_BYTES,
+        sync: Sync | None = None,
+        on_rotate: Callable[[Path], None] | None = None,
+    ) -> None:
         self._path = Path(path)
-        self._path.parent.mkdir(parents=True, exist_ok=True)
-        self._adopt(open(self._path, "a", encoding="utf-8"))  # noqa: SIM115
-
-    @property
-    def path(self) -> Path:
-        return self._path
+        self._adopt(_PartedFile(self._path, b"", max_file_bytes, sync, on_rotate), [])
 
     def event(self, now_s: float, kind: str, msg: str, level: str = "info", **extra: Any) -> None:
-        """Record one event at now_s (caller's clock, s); level is info, warning or error."""
+        """Record one event at now_s (caller's clock, s); level is info, warning or error.
+
+        Raises ValueError for a bad level or extra, OSError when the write or sync fails.
+        """
         if level not in EVENT_LEVELS:
             raise ValueError(f"event level must be one of {EVENT_LEVELS}, got {level!r}")
         if "t_s" in extra:
@@ -213,8 +404,7 @@ class EventLog(_LogFile):
             "msg": msg,
         }
         record.update({key: _jsonable(value) for key, value in extra.items()})
-        self._file.write(json.dumps(record, allow_nan=False) + "\n")
-        self._file.flush()
+        self._file.append((json.dumps(record, allow_nan=False) + "\n").encode("utf-8"))
 
 
 def run_log_dir(base: Path, now_wall: datetime) -> Path:
@@ -237,6 +427,40 @@ def run_log_dir(base: Path, now_wall: datetime) -> Path:
         return candidate
 
 
+def _free_bytes(path: Path) -> int:
+    """Bytes available to this (unprivileged) process on path's filesystem."""
+    return shutil.disk_usage(path).free
+
+
+def prune_old_runs(
+    base: Path,
+    min_free_bytes: int,
+    keep: Path | None = None,
+    disk_free: Callable[[Path], int] = _free_bytes,
+) -> list[Path]:
+    """Delete the oldest run directories under base until disk_free(base) >= min_free_bytes (B).
+
+    Only directories named as run_log_dir names them are candidates (nothing else in base is
+    touched, symlinks neither), oldest first by name; `keep` (the current run) never is. Returns
+    the deleted directories in deletion order; the floor stays unmet when no candidate is left.
+    Raises OSError when base cannot be listed or a run cannot be deleted.
+    """
+    base = Path(base)
+    kept = None if keep is None else Path(keep).resolve()
+    runs: list[tuple[tuple[str, int], Path]] = []
+    for entry in base.iterdir():
+        match = _RUN_DIR_NAME.fullmatch(entry.name)
+        if match and not entry.is_symlink() and entry.is_dir() and entry.resolve() != kept:
+            runs.append(((match[1], int(match[2] or 1)), entry))
+    deleted: list[Path] = []
+    for _, run in sorted(runs):
+        if disk_free(base) >= min_free_bytes:
+            break
+        shutil.rmtree(run)
+        deleted.append(run)
+    return deleted
+
+
 def _numeric_column(name: str, cells: Sequence[str], first_line: int, path: Path) -> np.ndarray:
     """Cells as float64 (empty -> nan); ValueError naming the first bad cell."""
     try:
@@ -255,18 +479,26 @@ def _numeric_column(name: str, cells: Sequence[str], first_line: int, path: Path
 def read_telemetry(path: Path | str) -> dict[str, np.ndarray | list[str]]:
     """Columns of a telemetry CSV by name: float arrays (empty cell -> nan), "mode" as list[str].
 
-    Extra columns are float arrays when every cell parses, else lists of str. A short last row (the
-    writer was cut off mid-line) is dropped with a warning. Raises OSError when the file cannot be
-    read and ValueError when it is empty or not a telemetry CSV; messages name the file.
+    Extra columns are float arrays when every cell parses, else lists of str. A last row without
+    its newline (the writer was killed mid-write) is dropped with a warning. Raises OSError when the
+    file cannot be read and ValueError when it is empty or not a telemetry CSV; messages name the
+    file. One part of a rotated log is a telemetry CSV of its own (see log_parts).
     """
     path = Path(path)
-    with open(path, newline="", encoding="utf-8") as file:
-        try:
-            rows = list(csv.reader(file))
-        except csv.Error as err:
-            raise ValueError(f"{path}: not a CSV file ({err})") from err
+    data = path.read_bytes()
+    end = data.rfind(b"\n") + 1  # just past the last complete line
+    try:
+        text = data[:end].decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise ValueError(f"{path}: not UTF-8 text ({err})") from err
+    if 0 < end < len(data):
+        logger.warning("%s: dropped a truncated last row (line %d)", path, text.count("\n") + 1)
+    try:
+        rows = list(csv.reader(io.StringIO(text, newline="")))
+    except csv.Error as err:
+        raise ValueError(f"{path}: not a CSV file ({err})") from err
     if not rows:
-        raise ValueError(f"{path}: empty file (no header)")
+        raise ValueError(f"{path}: empty file (no complete header line)")
     header, body = rows[0], rows[1:]
     missing = [name for name in TELEMETRY_COLUMNS if name not in header]
     if missing:
@@ -276,9 +508,6 @@ def read_telemetry(path: Path | str) -> dict[str, np.ndarray | list[str]]:
     if duplicates:
         raise ValueError(f"{path}: header repeats column(s) {', '.join(duplicates)}")
     width = len(header)
-    if body and len(body[-1]) < width:
-        logger.warning("%s: dropped a truncated last row (line %d)", path, len(rows))
-        body = body[:-1]
     for line_no, row in enumerate(body, start=2):
         if len(row) != width:
             raise ValueError(f"{path}: line {line_no} has {len(row)} cells, header has {width}")

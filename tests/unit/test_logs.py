@@ -2,10 +2,17 @@
 
 from __future__ import annotations
 
+import errno
 import json
 import math
+import os
+import signal
+import subprocess
+import sys
+import time
 from datetime import datetime
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -15,9 +22,14 @@ from zodiaq_fw.logs import (
     TRUTH_COLUMNS,
     EventLog,
     TelemetryLog,
+    log_parts,
+    prune_old_runs,
     read_telemetry,
     run_log_dir,
 )
+
+_WIDTH = len(TELEMETRY_COLUMNS)
+_HEADER = ",".join(TELEMETRY_COLUMNS) + "\n"
 
 
 def _disk_lines(path: Path) -> list[str]:
@@ -30,10 +42,12 @@ def _cells(path: Path, line: int) -> dict[str, str]:
     return dict(zip(lines[0].split(","), lines[line].split(","), strict=True))
 
 
-def test_columns_are_the_documented_24() -> None:
-    assert len(TELEMETRY_COLUMNS) == 24, f"want 24 columns, got {len(TELEMETRY_COLUMNS)}"
+def test_columns_are_the_documented_34() -> None:
+    assert len(TELEMETRY_COLUMNS) == 34, f"want 34 columns, got {len(TELEMETRY_COLUMNS)}"
     assert TELEMETRY_COLUMNS[10] == "thr_1" and TELEMETRY_COLUMNS[21] == "thr_12"
-    assert TELEMETRY_COLUMNS[-2:] == ("temp_c", "rh_pct")
+    assert TELEMETRY_COLUMNS[22:26] == ("temp_c", "rh_pct", "failsafes", "fs_action")
+    assert TELEMETRY_COLUMNS[26] == "health_ms5837" and TELEMETRY_COLUMNS[32] == "health_modem"
+    assert TELEMETRY_COLUMNS[-1] == "driven_mask"
 
 
 def test_header_is_written_and_on_disk_at_once(tmp_path: Path) -> None:
@@ -66,7 +80,9 @@ def test_row_formatting(tmp_path: Path) -> None:
             },
         )
         assert log.rows_written == 1
-    want = "12.346,HOLD,1.23457,,359.988,,,,1.5e-07,,,,-0.8,0" + "," * 9 + '21.5,,"a, b"'
+    # thr_5..thr_12 empty, then rh_pct and the 10 failsafe/health/driven columns empty.
+    want = "12.346,HOLD,1.23457,,359.988,,,,1.5e-07,,,,-0.8,0" + "," * 9 + "21.5" + "," * 12
+    want += '"a, b"'
     got = _disk_lines(path)[1]
     assert got == want, f"want {want!r}, got {got!r}"
 
@@ -218,15 +234,20 @@ def test_read_telemetry_header_only_gives_empty_columns(tmp_path: Path) -> None:
     assert got["mode"] == [] and got["depth_m"].shape == (0,), f"got {got['depth_m']!r}"
 
 
-def test_read_telemetry_drops_a_truncated_last_row(tmp_path: Path) -> None:
+@pytest.mark.parametrize("cut_chars", [-1, 7], ids=["only-its-newline", "mid-row"])
+def test_read_telemetry_drops_a_truncated_last_row(tmp_path: Path, cut_chars: int) -> None:
     path = tmp_path / "t.csv"
-    with TelemetryLog(path) as log:
-        log.write(0.0, {"depth_m": 1.0})
-        log.write(0.05, {"depth_m": 1.1})
+    with TelemetryLog(path, extra_columns=("note",)) as log:
+        log.write(0.0, {"depth_m": 1.0, "note": "1234"})
+        log.write(0.05, {"depth_m": 1.1, "note": "5678"})
     text = path.read_text(encoding="utf-8")
-    path.write_text(text[: text.rindex("\n", 0, -1) + 8], encoding="utf-8")  # power cut mid-row
+    last_row = text.rindex("\n", 0, -1) + 1
+    # Killed mid-write: even a row with all its cells ("56" of "5678") is incomplete.
+    cut = text[:cut_chars] if cut_chars < 0 else text[: last_row + cut_chars]
+    path.write_text(cut, encoding="utf-8")
     got = read_telemetry(path)
     np.testing.assert_array_equal(got["depth_m"], [1.0])
+    np.testing.assert_array_equal(got["note"], [1234.0])
 
 
 @pytest.mark.parametrize(
@@ -234,8 +255,9 @@ def test_read_telemetry_drops_a_truncated_last_row(tmp_path: Path) -> None:
     [
         ("", "empty"),
         ("time,depth\n0,1\n", "header lacks t_s, mode, depth_m"),
-        (",".join(TELEMETRY_COLUMNS) + "\n" + "0,HOLD,x" + "," * 21 + "\n", "line 2.*depth_m"),
-        (",".join(TELEMETRY_COLUMNS) + "\n0,HOLD\n" + "0" + "," * 23 + "\n", "line 2 has 2 cells"),
+        (_HEADER + "0,HOLD,x" + "," * (_WIDTH - 3) + "\n", "line 2.*depth_m"),
+        (_HEADER + "0,HOLD\n" + "0" + "," * (_WIDTH - 1) + "\n", "line 2 has 2 cells"),
+        (_HEADER + "0" + "," * (_WIDTH - 1) + "\n0,HOLD\n", "line 3 has 2 cells"),
     ],
 )
 def test_read_telemetry_rejects_malformed_files(tmp_path: Path, content: str, match: str) -> None:
@@ -254,3 +276,314 @@ def test_run_log_dir_is_unique(tmp_path: Path) -> None:
     assert all(path.is_dir() for path in got)
     later = run_log_dir(tmp_path / "logs", datetime(2025, 1, 2, 3, 4, 6))
     assert later.name == "20250102-030406", f"got {later.name}"
+
+
+def test_sync_runs_after_each_flush_on_the_files_descriptor(tmp_path: Path) -> None:
+    path = tmp_path / "t.csv"
+    synced: list[tuple[int, int]] = []  # (inode of the fd, lines on disk) at each sync
+
+    def sync(fd: int) -> None:
+        synced.append((os.fstat(fd).st_ino, len(_disk_lines(path))))
+
+    log = TelemetryLog(path, flush_s=1.0, sync=sync)
+    inode = path.stat().st_ino
+    for now_s in (0.0, 0.5, 1.0, 1.5, 2.0, 2.5):
+        log.write(now_s, {"depth_m": now_s})
+    want = [(inode, 2), (inode, 4), (inode, 6)]  # at 0.0, 1.0 and 2.0 s, rows already written
+    assert synced == want, f"want {want}, got {synced}"
+    log.close()  # the row of 2.5 s: flushed and synced through the hook, then fsynced inline
+    assert synced[3:] == [(inode, 7)], f"got {synced}"
+
+    events_synced: list[int] = []
+    with EventLog(tmp_path / "e.jsonl", sync=events_synced.append) as events:
+        for k in range(3):
+            events.event(k, "mode", f"event {k}")
+            assert len(events_synced) == k + 1, f"event {k} not synced: {events_synced}"
+
+
+def test_rows_reach_the_disk_only_at_flushes(tmp_path: Path) -> None:
+    path = tmp_path / "t.csv"
+    with TelemetryLog(path, extra_columns=("note",), flush_s=60.0) as log:
+        log.write(0.0, {"note": "first"})
+        flushed = path.read_bytes()
+        # 200 kB of rows: a 64 KiB io buffer would pass some on by itself, whole rows or not.
+        for k in range(1, 101):
+            log.write(k * 0.05, {"depth_m": k, "note": "n" * 2000})
+            on_disk = path.read_bytes()
+            assert on_disk == flushed, f"row {k}: {len(on_disk) - len(flushed)} B reached disk"
+        log.flush()
+        assert path.read_bytes().endswith(b"n" * 2000 + b"\n")
+    np.testing.assert_array_equal(read_telemetry(path)["depth_m"][1:], np.arange(1, 101))
+
+
+# A child process writes telemetry and events at fake clock times until it is SIGKILLed; run
+# in-process with a row count it gives the reference: what the files would hold had it not died.
+_WRITER = """
+from pathlib import Path
+from zodiaq_fw.logs import EventLog, TelemetryLog
+
+def run(run_dir: Path, rows: int | None) -> None:
+    telemetry = TelemetryLog(
+        run_dir / "telemetry.csv", extra_columns=("note",), flush_s=0.25, max_file_bytes=8000
+    )
+    events = EventLog(run_dir / "events.jsonl", max_file_bytes=400)
+    k = 0
+    while rows is None or k < rows:
+        now_s = k * 0.05
+        row = {"mode": "HOLD", "depth_m": k / 1000, "thr_1": (k % 17) / 17, "note": "x" * (k % 50)}
+        telemetry.write(now_s, row)
+        if k % 10 == 0:
+            events.event(now_s, "tick", f"row {k}", row=k)
+        k += 1
+    telemetry.close()
+    events.close()
+"""
+
+
+def _assert_prefix_of(got: list[Path], want: list[Path]) -> None:
+    """got's parts are want's, the last one possibly cut short."""
+    assert 0 < len(got) <= len(want), f"want up to {len(want)} parts, got {got}"
+    for index, (part, ref) in enumerate(zip(got, want)):
+        data, ref_data = part.read_bytes(), ref.read_bytes()
+        if index < len(got) - 1:
+            assert data == ref_data, f"{part.name} differs from an uninterrupted run"
+        else:
+            assert ref_data.startswith(data), f"{part.name} is not a prefix of its reference"
+
+
+def test_sigkill_leaves_every_complete_line_parseable(tmp_path: Path) -> None:
+    killed, reference = tmp_path / "killed", tmp_path / "reference"
+    killed.mkdir()
+    code = _WRITER + "\nimport sys\nrun(Path(sys.argv[1]), None)\n"
+    child = subprocess.Popen(
+        [sys.executable, "-c", code, str(killed)],
+        cwd=Path(__file__).resolve().parents[2],
+        stderr=subprocess.PIPE,
+    )
+    try:
+        deadline = time.monotonic() + 30.0
+        while len(log_parts(killed / "telemetry.csv")) < 3:  # kill while it is writing
+            assert child.poll() is None, f"writer died: {child.communicate()[1].decode()}"
+            assert time.monotonic() < deadline, "writer wrote too little in 30 s"
+            time.sleep(0.001)
+        os.kill(child.pid, signal.SIGKILL)
+    finally:
+        child.kill()
+        child.communicate()
+    assert child.returncode == -signal.SIGKILL, f"got exit code {child.returncode}"
+
+    parts = log_parts(killed / "telemetry.csv")
+    tables = [read_telemetry(part) for part in parts]
+    depth_m = np.concatenate([table["depth_m"] for table in tables])
+    np.testing.assert_allclose(depth_m, np.arange(depth_m.size) / 1000, rtol=1e-6)
+    event_parts = log_parts(killed / "events.jsonl")
+    lines = [line for part in event_parts for line in _disk_lines(part)]
+    rows = [json.loads(line)["row"] for line in lines]
+    assert rows == list(range(0, 10 * len(rows), 10)), f"got event rows {rows}"
+
+    reference.mkdir()
+    namespace: dict[str, Any] = {}
+    exec(_WRITER, namespace)
+    namespace["run"](reference, depth_m.size + 200)
+    _assert_prefix_of(parts, log_parts(reference / "telemetry.csv"))
+    _assert_prefix_of(event_parts, log_parts(reference / "events.jsonl"))
+
+
+def test_rotation_by_size_gives_parts_that_each_parse(tmp_path: Path) -> None:
+    path = tmp_path / "run" / "telemetry.csv"
+    header_bytes = len(_HEADER)
+    max_bytes = header_bytes + 100  # two rows of about 45 B
+    rotated: list[Path] = []
+    with TelemetryLog(path, flush_s=1.0, max_file_bytes=max_bytes, on_rotate=rotated.append) as log:
+        for k in range(9):
+            log.write(float(k), {"depth_m": k})  # one flush per row
+    parts = log_parts(path)
+    names = [part.name for part in parts]
+    want = ["telemetry.csv", *(f"telemetry-{i:03d}.csv" for i in range(1, 5))]
+    assert names == want, f"want {want}, got {names}"
+    assert rotated == parts[1:], f"on_rotate got {rotated}"
+    sizes = [part.stat().st_size for part in parts]
+    assert max(sizes) <= max_bytes, f"parts of {sizes} B, limit {max_bytes} B"
+    depth_m = [list(read_telemetry(part)["depth_m"]) for part in parts]
+    assert depth_m == [[0, 1], [2, 3], [4, 5], [6, 7], [8]], f"got {depth_m}"
+
+    # A flush larger than the limit still goes somewhere: alone in a part of its own.
+    with TelemetryLog(path, extra_columns=("note",), max_file_bytes=max_bytes) as log:
+        log.write(0.0, {"depth_m": 0})
+        log.write(1.0, {"depth_m": 1, "note": "n" * 200})
+        log.write(2.0, {"depth_m": 2})
+    depth_m = [list(read_telemetry(part)["depth_m"]) for part in log_parts(path)]
+    assert depth_m == [[0], [1], [2]], f"got {depth_m} (stale parts must be gone too)"
+    with pytest.raises(ValueError, match="max_file_bytes"):
+        TelemetryLog(path, max_file_bytes=header_bytes)
+
+
+def test_event_log_rotates_by_size(tmp_path: Path) -> None:
+    path = tmp_path / "events.jsonl"
+    rotated: list[Path] = []
+    with EventLog(path, max_file_bytes=200, on_rotate=rotated.append) as events:
+        for k in range(10):
+            events.event(k, "tick", "x" * 20, row=k)  # 87 B a line: two per part
+    parts = log_parts(path)
+    assert [part.name for part in parts] == ["events.jsonl"] + [
+        f"events-{i:03d}.jsonl" for i in range(1, 5)
+    ], f"got {parts}"
+    assert rotated == parts[1:], f"on_rotate got {rotated}"
+    rows = [[json.loads(line)["row"] for line in _disk_lines(part)] for part in parts]
+    assert rows == [[0, 1], [2, 3], [4, 5], [6, 7], [8, 9]], f"got {rows}"
+
+
+def test_log_parts_are_in_numeric_order_and_skip_strangers(tmp_path: Path) -> None:
+    for name in ("telemetry.csv", "telemetry-002.csv", "telemetry-1000.csv", "telemetry-999.csv"):
+        (tmp_path / name).write_text("")
+    for name in ("telemetry-01.csv", "telemetry-003.csv.bak", "events-001.jsonl", "telemetry.png"):
+        (tmp_path / name).write_text("")
+    got = [part.name for part in log_parts(tmp_path / "telemetry.csv")]
+    want = ["telemetry.csv", "telemetry-002.csv", "telemetry-999.csv", "telemetry-1000.csv"]
+    assert got == want, f"want {want}, got {got}"
+    assert log_parts(tmp_path / "missing" / "telemetry.csv") == []
+
+
+def _full_disk_after(monkeypatch: pytest.MonkeyPatch, kept_bytes: int) -> None:
+    """The next os.write writes only kept_bytes, the one after it finds the disk full."""
+    real_write = os.write
+    calls = 0
+
+    def write(fd: int, data: bytes) -> int:
+        nonlocal calls
+        calls += 1
+        if calls == 1:
+            return real_write(fd, bytes(data)[:kept_bytes])
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "write", write)
+
+
+@pytest.mark.parametrize("truncate_fails", [False, True], ids=["cut-back", "cut-back-later"])
+def test_a_full_disk_mid_row_leaves_no_half_row(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, truncate_fails: bool
+) -> None:
+    path = tmp_path / "t.csv"
+    with TelemetryLog(path, flush_s=1.0) as log:
+        log.write(0.0, {"depth_m": 0})
+        log.write(0.5, {"depth_m": 1})
+        before = path.read_bytes()
+        with monkeypatch.context() as patch:
+            _full_disk_after(patch, kept_bytes=20)  # into the first of two rows
+            if truncate_fails:
+                patch.setattr(os, "ftruncate", _raise_eio)
+            with pytest.raises(OSError) as raised:
+                log.write(1.0, {"depth_m": 2})  # the flush of rows 1 and 2 fails mid-row
+        assert raised.value.errno == errno.ENOSPC, f"got {raised.value!r}"
+        on_disk = path.read_bytes()
+        if truncate_fails:
+            assert len(on_disk) > len(before), "the fake should have left a torn row"
+        else:
+            assert on_disk == before, "a failed write must be cut back to the last row end"
+        log.write(1.5, {"depth_m": 3})  # buffered: the next flush is due at 2.0 s
+        log.write(2.0, {"depth_m": 4})
+    got = read_telemetry(path)["depth_m"]  # raises on a torn row in the middle
+    np.testing.assert_array_equal(got, [0, 3, 4])  # rows 1 and 2 went with the failed flush
+
+
+def _raise_eio(fd: int, length: int) -> None:
+    raise OSError(errno.EIO, "Input/output error")
+
+
+def test_a_full_disk_fails_one_event_only(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    path = tmp_path / "e.jsonl"
+    with EventLog(path) as events:
+        events.event(0.0, "mode", "first")
+        with monkeypatch.context() as patch:
+            _full_disk_after(patch, kept_bytes=10)
+            with pytest.raises(OSError, match="No space"):
+                events.event(1.0, "mode", "lost")
+        events.event(2.0, "mode", "third")
+    got = [json.loads(line)["msg"] for line in _disk_lines(path)]
+    assert got == ["first", "third"], f"got {got}"
+
+
+def test_a_part_that_cannot_be_started_is_retried(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    path = tmp_path / "t.csv"
+    with TelemetryLog(path, max_file_bytes=len(_HEADER) + 60) as log:
+        log.write(0.0, {"depth_m": 0})
+        with monkeypatch.context() as patch:
+            _full_disk_after(patch, kept_bytes=5)  # the new part's header is cut, then ENOSPC
+            with pytest.raises(OSError, match="No space"):
+                log.write(1.0, {"depth_m": 1})
+        left = sorted(tmp_path.iterdir())
+        assert left == [path], f"a part without its whole header must not be left, got {left}"
+        log.write(2.0, {"depth_m": 2})
+    depth_m = [list(read_telemetry(part)["depth_m"]) for part in log_parts(path)]
+    assert depth_m == [[0], [2]], f"got {depth_m}"
+
+
+def test_every_visible_part_parses_at_every_write(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    path = tmp_path / "t.csv"
+    seen: list[list[str]] = []  # parts a reader finds as each os.write starts
+    real_write = os.write
+
+    def write(fd: int, data: bytes) -> int:
+        parts = log_parts(path)
+        for part in parts:
+            read_telemetry(part)  # raises for a part without its whole header
+        seen.append([part.name for part in parts])
+        return real_write(fd, data)
+
+    monkeypatch.setattr(os, "write", write)
+    with TelemetryLog(path, max_file_bytes=len(_HEADER) + 60) as log:
+        log.write(0.0, {"depth_m": 0})
+        log.write(1.0, {"depth_m": 1})  # rotates: the header of t-001.csv, then the row
+    want = [[], ["t.csv"], ["t.csv"], ["t.csv", "t-001.csv"]]
+    assert seen == want, f"want {want}, got {seen}"
+
+
+def _make_runs(base: Path, names: list[str]) -> None:
+    for name in names:
+        (base / name).mkdir(parents=True)
+        (base / name / "telemetry.csv").write_text("t_s\n")
+
+
+def test_prune_old_runs_deletes_oldest_first_and_never_keep_nor_strangers(tmp_path: Path) -> None:
+    base = tmp_path / "logs"
+    runs = [
+        "20250101-000000",
+        "20250101-000000-2",
+        "20250101-000000-10",  # after -2, although it sorts before it as text
+        "20250102-120000",
+        "20250103-000000",
+    ]
+    strangers = ["notes", "2025-01-01", "20250101-000000-x", "20250101-0000001"]
+    _make_runs(base, runs + strangers)
+    (base / "20240101-000000.tar").write_text("")
+    outside = tmp_path / "elsewhere"
+    _make_runs(outside, ["20240101-000000"])
+    (base / "20240101-000000").symlink_to(outside / "20240101-000000")
+    keep = base / "20250102-120000"
+    seen_paths: list[Path] = []
+
+    def disk_free(path: Path) -> int:  # each run holds 10 B; 50 B free with all of them
+        seen_paths.append(path)
+        return 100 - 10 * sum((base / name).is_dir() for name in runs)
+
+    got = prune_old_runs(base, 80, keep=keep, disk_free=disk_free)
+    assert got == [base / name for name in runs[:3]], f"got {got}"
+    assert set(seen_paths) == {base}, f"disk_free asked about {seen_paths}"
+    assert prune_old_runs(base, 80, keep=keep, disk_free=disk_free) == [], "floor already met"
+
+    got = prune_old_runs(base, 1000, keep=keep, disk_free=disk_free)  # floor out of reach
+    assert got == [base / "20250103-000000"], f"got {got}"
+    left = sorted(path.name for path in base.iterdir())
+    want = sorted([*strangers, "20240101-000000", "20240101-000000.tar", "20250102-120000"])
+    assert left == want, f"want {want} left, got {left}"
+    assert (outside / "20240101-000000" / "telemetry.csv").exists(), "a symlink's target"
+
+
+def test_prune_old_runs_measures_the_real_disk_by_default(tmp_path: Path) -> None:
+    _make_runs(tmp_path, ["20250101-000000"])
+    assert prune_old_runs(tmp_path, 1) == [], "any disk has a byte free"
+    assert prune_old_runs(tmp_path, 1 << 62) == [tmp_path / "20250101-000000"]

@@ -134,7 +134,10 @@ def test_plot_main_missing_file(tmp_path: Path, capsys: pytest.CaptureFixture[st
         ("time,depth\n0.0,1.0\n", "not a telemetry CSV, header lacks t_s, mode, depth_m"),
         ("", "empty file"),
         (",".join(TELEMETRY_COLUMNS) + "\n", "no telemetry rows"),
-        (",".join(TELEMETRY_COLUMNS) + "\n0,HOLD,deep" + "," * 21 + "\n", "'deep' is not a number"),
+        (
+            ",".join(TELEMETRY_COLUMNS) + "\n0,HOLD,deep" + "," * (len(TELEMETRY_COLUMNS) - 3) + "\n",
+            "'deep' is not a number",
+        ),
     ],
 )
 def test_plot_main_bad_csv(
