@@ -3,10 +3,14 @@
 Timing follows the Nanomodem v3.2 user guide figures (hardware.md section 7): an n-byte data packet
 occupies the sender for 0.105 + (n + 16) * 0.0125 s, a ping or acknowledgement 0.105 s, and reaches
 a receiver d / c later. A modem that is transmitting hears nothing; two packets overlapping at a
-receiver destroy each other. Time comes from the scheduler and clock handed in (no threads).
+receiver destroy each other. Faults: ``add_silence`` windows in which the water carries nothing (a
+packet in the water at any moment of one, from its first bit leaving the sender to its last bit
+reaching a receiver, is lost there), and ``abort`` for a sender that loses power mid-packet (no
+receiver gets that packet). Time comes from the scheduler and clock handed in (no threads).
 """
 
 import functools
+import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -81,6 +85,7 @@ class Transmission:
 
 @dataclass
 class _Arrival:
+    sent_s: float
     start_s: float
     end_s: float
     tx_id: int
@@ -89,7 +94,8 @@ class _Arrival:
 @dataclass
 class _NodeState:
     node: ChannelNode
-    transmit_intervals: deque[tuple[float, float]] = field(default_factory=deque)
+    transmit_intervals: deque[tuple[float, float, int]] = field(default_factory=deque)
+    """(start_s, end_s, tx_id) of its own transmissions."""
     arrivals: list[_Arrival] = field(default_factory=list)
 
 
@@ -121,6 +127,8 @@ class AcousticChannel:
         """The most recent transmissions, oldest first."""
         self._nodes: dict[int, _NodeState] = {}
         self._next_tx_id = 0
+        self._silences: list[tuple[float, float]] = []
+        self._aborted: set[int] = set()
 
     def attach(self, node: ChannelNode) -> None:
         """Put a modem in the water."""
@@ -130,10 +138,29 @@ class AcousticChannel:
         """Take a modem out of the water; packets on their way to it are dropped."""
         self._nodes.pop(id(node), None)
 
+    def add_silence(self, start_s: float, duration_s: float) -> None:
+        """Lose every packet in the water during [start_s, start_s + duration_s), s."""
+        start, duration = float(start_s), float(duration_s)
+        if not (math.isfinite(start) and math.isfinite(duration) and duration >= 0.0):
+            raise ValueError(
+                f"silence from {start_s!r} s for {duration_s!r} s must be finite, duration >= 0"
+            )
+        if duration > 0.0:  # an empty window loses nothing
+            self._silences.append((start, start + duration))
+
+    def abort(self, node: ChannelNode) -> None:
+        """``node`` stops transmitting now (it lost power): nobody receives the packet cut short."""
+        state = self._state(node)
+        now = self.now_s()
+        for i, (start, end, tx_id) in enumerate(state.transmit_intervals):
+            if start <= now < end:
+                state.transmit_intervals[i] = (start, now, tx_id)
+                self._aborted.add(tx_id)
+
     def is_transmitting(self, node: ChannelNode) -> bool:
         """True while ``node`` has a packet leaving its transducer."""
         now = self.now_s()
-        return any(s <= now < e for s, e in self._state(node).transmit_intervals)
+        return any(s <= now < e for s, e, _ in self._state(node).transmit_intervals)
 
     def distance_m(self, a: ChannelNode, b: ChannelNode) -> float:
         """True distance between two transducers, m."""
@@ -149,7 +176,7 @@ class AcousticChannel:
         end = start + air
         tx_id = self._next_tx_id
         self._next_tx_id += 1
-        state.transmit_intervals.append((start, end))
+        state.transmit_intervals.append((start, end, tx_id))
         self.log.append(Transmission(sender.address, packet, start, end))
         self.stats.sent += 1
         self.stats.airtime_s += air
@@ -162,7 +189,7 @@ class AcousticChannel:
                 self.stats.lost += 1
                 continue
             delay = distance / self.sound_speed_mps
-            arrival = _Arrival(start + delay, end + delay, tx_id)
+            arrival = _Arrival(start, start + delay, end + delay, tx_id)
             receiver.arrivals.append(arrival)
             self.schedule(arrival.end_s, functools.partial(self._deliver, key, arrival, packet))
         return end
@@ -184,14 +211,18 @@ class AcousticChannel:
         receiver = self._nodes.get(key)
         if receiver is None:
             return
+        if self._silenced(arrival) or arrival.tx_id in self._aborted:
+            self.stats.lost += 1
+            return
         overlapped = any(
             other.tx_id != arrival.tx_id
             and other.start_s < arrival.end_s
             and other.end_s > arrival.start_s
+            and not self._silenced(other)
             for other in receiver.arrivals
         )
         deafened = any(
-            s < arrival.end_s and e > arrival.start_s for s, e in receiver.transmit_intervals
+            s < arrival.end_s and e > arrival.start_s for s, e, _ in receiver.transmit_intervals
         )
         if overlapped or deafened:
             self.stats.collided += 1
@@ -207,6 +238,9 @@ class AcousticChannel:
             else AcousticPacket(packet.kind, packet.src, packet.dst, payload)
         )
         receiver.node.on_packet(delivered, corrupted_n)
+
+    def _silenced(self, arrival: _Arrival) -> bool:
+        return any(s < arrival.end_s and e > arrival.sent_s for s, e in self._silences)
 
     def _corrupt(self, payload: bytes) -> tuple[bytes, int]:
         if self.corrupt <= 0.0 or not payload:

@@ -12,14 +12,32 @@ or waiting for a ping/ack answer gets ``E``; bytes before a ``$`` are ignored; `
 ``$C-`` if the last received packet had bytes corrupted by the channel, else ``$C0`` (no FEC is
 modelled); with ``version`` set (newer firmware) ``$?`` appends ``R<semver>B<date>`` and received
 packets carry a ``Q<lqi>D<doppler>`` addendum, Doppler always ``+000`` (not modelled).
+
+Faults (``inject_fault``, windows [start_s, start_s + d) of event loop time, see hw_sim/faults.py):
+- ``nack``: every complete command is answered ``E`` (received packets are still printed, and
+  acknowledged unicasts and pings still answered over the water).
+- ``stuck``: the firmware hangs: input is swallowed, nothing is printed, nothing is heard or
+  answered on the water; a packet already leaving the transducer finishes.
+- ``garbage``: random bytes are interleaved into the output (after each byte, one in
+  ``GARBAGE_BYTE_P``), from the Generator handed in as ``rng``.
+- ``reset``: the modem reboots at start_s: unread output, a half-received command, a ping or ack
+  wait and a packet in the water are dropped; silent and deaf for d; then default state (the
+  address is kept: it is in non-volatile memory).
+- ``gone``: the modem and its USB serial adapter lose power: as ``reset``, and the host's handle
+  dies. Reads and writes raise serial.SerialException as pyserial does for a vanished USB port,
+  and an open (``set_listener(callable)``) raises it while the device is gone; after d the modem
+  is back, but only a new open gets its output (what it prints before that is lost).
 """
 
+import errno
 import logging
 from collections.abc import Callable
 
 import numpy as np
+import serial  # type: ignore[import-untyped]  # pyserial ships no type hints
 
 from hw_sim.acoustic import AcousticChannel, AcousticPacket, PacketKind, packet_air_time_s
+from hw_sim.faults import FaultKind, FaultTimeline, make_fault
 
 _log = logging.getLogger(__name__)
 
@@ -29,16 +47,25 @@ RESULT_TIMEOUT_S = 4.0
 """Ping / acknowledged unicast: ``#TO`` this long after the packet left without an answer."""
 RANGE_TICK_S = 3.125e-5
 """One count of the reported time of flight (32 kHz counter)."""
+GARBAGE_BYTE_P = 0.2
+"""Under a ``garbage`` fault, the chance that a random byte follows each byte sent to the host."""
 _BUILD_DATE = "2021-05-26T09:23:46"
 _DIGITS = frozenset(b"0123456789")
+_SILENT_KINDS: tuple[FaultKind, ...] = ("stuck", "reset", "gone")
+# pyserial's messages (serialposix) for a USB serial device that vanished under an open port.
+_WRITE_LOST = "write failed: [Errno 5] Input/output error"
+_READ_LOST = (
+    "device reports readiness to read but returned no data "
+    "(device disconnected or multiple access on port?)"
+)
 
 
 class SimNanomodem:
     """One simulated modem: write commands to it, read its serial output.
 
     In-process byte interface: ``write(data)``, ``read_available()``, ``set_listener(cb)`` (``cb()``
-    is called whenever new output bytes are waiting). ``commands`` and ``errors_n`` are handles for
-    tests.
+    is called whenever new output bytes are waiting; setting one is the host's open of the port).
+    ``commands`` and ``errors_n`` are handles for tests.
     """
 
     def __init__(
@@ -50,7 +77,9 @@ class SimNanomodem:
         *,
         supply_v: float = 12.0,
         version: str | None = None,
+        rng: np.random.Generator | None = None,
     ) -> None:
+        """``rng``: draws the bytes of a ``garbage`` fault (None: such a fault is refused)."""
         if not 0 <= address <= 255:
             raise ValueError(f"SimNanomodem address must be 0..255, got {address}")
         self.address = address
@@ -72,7 +101,43 @@ class SimNanomodem:
         self.commands: list[bytes] = []
         """Every complete command accepted, in order."""
         self.errors_n = 0
+        self._rng = rng
+        self._faults = FaultTimeline()
+        self._severed = False
+        """The host's handle died with a ``gone`` fault; only a new open revives the port."""
         channel.attach(self)
+
+    # --- faults -----------------------------------------------------------------------------------
+
+    def inject_fault(self, kind: str, start_s: float, duration_s: float) -> None:
+        """Add a fault (module docstring); ValueError for an unknown kind or bad times."""
+        fault = make_fault(kind, start_s, duration_s)
+        if fault.kind == "garbage" and self._rng is None:
+            raise ValueError("SimNanomodem: a garbage fault needs the rng constructor argument")
+        self._faults.add(fault)
+        if fault.kind in ("reset", "gone"):
+            # Power goes at start_s whether or not the host is talking to the modem then.
+            self._channel.schedule(fault.start_s, self._catch_up)
+
+    def _catch_up(self) -> None:
+        for _, fault, is_start in self._faults.pop_due(self._now_s()):
+            if is_start and fault.kind in ("reset", "gone"):
+                self._lose_power(fault.kind == "gone")
+
+    def _lose_power(self, gone: bool) -> None:
+        self._in.clear()
+        self._out.clear()
+        self._awaiting = None
+        self._busy_until_s = 0.0
+        self._last_corrupted_n = None
+        self._channel.abort(self)
+        if gone:
+            self._severed = True
+            self._listener = None
+
+    def _silent(self) -> bool:
+        now = self._now_s()
+        return any(self._faults.active(kind, now) for kind in _SILENT_KINDS)
 
     # --- serial side ------------------------------------------------------------------------------
 
@@ -81,17 +146,37 @@ class SimNanomodem:
         return np.asarray(self._position(), dtype=float)
 
     def set_listener(self, listener: Callable[[], None] | None) -> None:
-        """Call ``listener()`` each time output bytes become available (None to stop)."""
+        """Call ``listener()`` each time output bytes become available (None to stop).
+
+        Raises serial.SerialException while a ``gone`` fault has the device unplugged.
+        """
+        self._catch_up()
+        if listener is not None:
+            if self._faults.active("gone", self._now_s()):
+                raise serial.SerialException(
+                    errno.ENOENT,
+                    f"could not open port SimNanomodem {self.address:03d}: "
+                    "[Errno 2] No such file or directory",
+                )
+            self._severed = False
         self._listener = listener
 
     def read_available(self) -> bytes:
-        """All output bytes not read yet."""
+        """All output bytes not read yet; serial.SerialException on a handle a ``gone`` killed."""
+        self._catch_up()
+        if self._severed:
+            raise serial.SerialException(_READ_LOST)
         data = bytes(self._out)
         self._out.clear()
         return data
 
     def write(self, data: bytes) -> None:
-        """Bytes from the host's TX line."""
+        """Bytes from the host's TX line; serial.SerialException on a handle a ``gone`` killed."""
+        self._catch_up()
+        if self._severed:
+            raise serial.SerialException(_WRITE_LOST)
+        if self._silent():
+            return
         now = self._now_s()
         if self._in and now - self._in_started_s > COMMAND_TIMEOUT_S:
             self._command_timed_out(self._in_generation)
@@ -111,9 +196,24 @@ class SimNanomodem:
             )
 
     def _emit(self, data: bytes) -> None:
+        if self._severed or self._silent():
+            return
+        if self._faults.active("garbage", self._now_s()):
+            data = self._garble(data)
         self._out += data
         if self._listener is not None:
             self._listener()
+
+    def _garble(self, data: bytes) -> bytes:
+        assert self._rng is not None  # inject_fault refuses garbage without one
+        hits = self._rng.random(len(data)) < GARBAGE_BYTE_P
+        noise = iter(self._rng.integers(0, 256, size=int(hits.sum()), dtype=np.uint8).tolist())
+        out = bytearray()
+        for byte, hit in zip(data, hits):
+            out.append(byte)
+            if hit:
+                out.append(next(noise))
+        return bytes(out)
 
     def _error(self) -> None:
         self.errors_n += 1
@@ -154,6 +254,9 @@ class SimNanomodem:
                 return
         command = bytes(buf[:needed])
         del buf[:needed]
+        if self._faults.active("nack", self._now_s()):
+            self._error()
+            return
         self.commands.append(command)
         self._execute(command)
 
@@ -233,6 +336,9 @@ class SimNanomodem:
 
     def on_packet(self, packet: AcousticPacket, corrupted_n: int) -> None:
         """A packet heard on the channel (called by AcousticChannel at its arrival time)."""
+        self._catch_up()
+        if self._silent():
+            return
         if packet.kind == "ack":
             self._on_ack(packet)
             return

@@ -32,7 +32,8 @@ I_O = I_G + m (|r|^2 1 - r r^T) the inertia about the GC, g = 9.80665 m/s^2, e_z
 Integration: semi-implicit Euler at step_hz (velocities first, then positions with the new
 velocities); attitude by the exact rotation of w dt, quaternion renormalised every step.
 Sensor truth: pressure at the GC, accelerometer specific force R^T (dv/dt + g e_z) at the GC,
-magnetic field R^T B_W. Water, hull temperature and hull humidity are constant for now.
+magnetic field R^T B_W. Water temperature is constant; hull temperature and humidity start at
+their parameters and rise linearly from each add_heat / add_leak on (humidity capped at 100 %RH).
 """
 
 from __future__ import annotations
@@ -295,6 +296,26 @@ def _push(name: str, vector_w: Sequence[float], start_s: float, duration_s: floa
     return _Push(start, start + duration, x, y, z)
 
 
+@dataclass(frozen=True)
+class _Ramp:
+    """A linear rise from start_s on, per second."""
+
+    start_s: float
+    rate_per_s: float
+
+    def rise(self, t_s: float) -> float:
+        return self.rate_per_s * max(0.0, t_s - self.start_s)
+
+
+def _ramp(name: str, rate_per_min: float, start_s: float) -> _Ramp:
+    rate, start = float(rate_per_min), float(start_s)
+    if not (math.isfinite(rate) and math.isfinite(start) and rate >= 0.0):
+        raise ValueError(
+            f"plant: {name} {rate_per_min!r}/min from {start_s!r} s must be finite and >= 0"
+        )
+    return _Ramp(start, rate / 60.0)
+
+
 class Plant:
     """The robot in the pool, advanced in simulated time by whoever touches a simulated device."""
 
@@ -322,6 +343,8 @@ class Plant:
         self._active: list[int] = []
         self._forces: list[_Push] = []
         self._torques: list[_Push] = []
+        self._leaks: list[_Ramp] = []
+        self._heats: list[_Ramp] = []
         self._failed = frozenset(motor - 1 for motor in params.failed_motors)
         self._precompute(params)
         # A zero-length step changes no state; it evaluates the accelerations of the initial state
@@ -390,6 +413,14 @@ class Plant:
     ) -> None:
         """Twist with a world-frame torque, N m, on [start_s, start_s + duration_s)."""
         self._torques.append(_push("torque", torque_world_nm, start_s, duration_s))
+
+    def add_leak(self, rh_pct_per_min: float, start_s: float) -> None:
+        """Water in the hull: humidity rises by rh_pct_per_min, %RH/min, from start_s on."""
+        self._leaks.append(_ramp("leak", rh_pct_per_min, start_s))
+
+    def add_heat(self, c_per_min: float, start_s: float) -> None:
+        """A heat source in the hull: its air warms by c_per_min, C/min, from start_s on."""
+        self._heats.append(_ramp("heat", c_per_min, start_s))
 
     def advance_to(self, t_s: float) -> None:
         """Integrate to t_s in equal substeps of at most 1/step_hz; a t_s not ahead is a no-op."""
@@ -686,13 +717,14 @@ class Plant:
 
     @property
     def hull_temp_c(self) -> float:
-        """Air temperature inside the hull, C."""
-        return self._params.hull_temp_c
+        """Air temperature inside the hull at t_s, C."""
+        return self._params.hull_temp_c + sum(heat.rise(self._t_s) for heat in self._heats)
 
     @property
     def hull_rh_pct(self) -> float:
-        """Relative humidity inside the hull, %."""
-        return self._params.hull_rh_pct
+        """Relative humidity inside the hull at t_s, % (at most 100)."""
+        rh_pct = self._params.hull_rh_pct + sum(leak.rise(self._t_s) for leak in self._leaks)
+        return min(100.0, rh_pct)
 
     @property
     def on_floor(self) -> bool:

@@ -4,6 +4,9 @@ The bus steps the physics to the event loop's time before every transaction, so 
 with the truth of that instant; each SimPCA9685 reports decoded motor throttles back to the plant.
 The wiring here (motor i on HAT 0x60 + (i-1)//4, channel (i-1)%4 + 1) is the hardware's, written
 independently of the firmware's config: a wrong config shows up as a wrong robot, as it would.
+Each chip sits on the bus behind a FaultyChip, so ``inject_fault`` can break it (hw_sim/faults.py);
+the physics is stepped through every fault edge in time order, so a HAT that loses power stops its
+motors at that instant, not at the next bus access.
 """
 
 from __future__ import annotations
@@ -18,11 +21,14 @@ from hw_sim.chips.bno055 import ImuTruth, SimBNO055
 from hw_sim.chips.ms5837 import SimMS5837
 from hw_sim.chips.pca9685 import SimPCA9685
 from hw_sim.chips.sht31 import SimSHT31
-from hw_sim.i2c_bus import SimI2CBus, SimI2CDevice
+from hw_sim.faults import FaultableChip, FaultyChip
+from hw_sim.i2c_bus import SimI2CBus
 from hw_sim.modem import SimNanomodem
 from hw_sim.plant import G_MPS2, MOTOR_COUNT, Plant, PlantParams
 
 HAT_ADDRESSES = (0x60, 0x61, 0x62)
+FAULT_DEVICES = ("ms5837", "bno055", "sht31", "hat0", "hat1", "hat2", "modem")
+"""Device names for ``SimWorld.inject_fault``; hat0..hat2 are the HATs at 0x60..0x62."""
 TRUTH_COLUMNS = (
     "true_x_m",
     "true_y_m",
@@ -49,6 +55,8 @@ class SimWorld:
         self.now_s = now_s
         self.plant = Plant(params, depth_m=depth_m, heading_deg=heading_deg, t0_s=now_s())
         rng = np.random.default_rng(seed)
+        # Faults draw from their own stream, so injecting one leaves the sensor noise unchanged.
+        fault_rng = np.random.default_rng([seed, 0xFA])
         self.bus = SimI2CBus("sim-i2c", before_access=self.step)
         self.depth_chip = SimMS5837(
             self._pressure_truth,
@@ -68,14 +76,22 @@ class SimWorld:
             lambda: (self.plant.hull_temp_c, self.plant.hull_rh_pct), now_s, rng=rng
         )
         self.hats = [SimPCA9685(now_s, address=a) for a in HAT_ADDRESSES]
-        devices: list[SimI2CDevice] = [self.depth_chip, self.imu_chip, self.env_chip, *self.hats]
-        for device in devices:
-            self.bus.attach(device)
+        chips: dict[str, FaultableChip] = {
+            "ms5837": self.depth_chip,
+            "bno055": self.imu_chip,
+            "sht31": self.env_chip,
+            **{f"hat{i}": hat for i, hat in enumerate(self.hats)},
+        }
+        self._faulty = {name: FaultyChip(chip, now_s, fault_rng) for name, chip in chips.items()}
+        for faulty in self._faulty.values():
+            self.bus.attach(faulty)
         for hat_index, hat in enumerate(self.hats):
             hat.add_listener(self._motor_listener(hat_index))
         # The acoustic modem rides on the robot: ranges and propagation follow the plant.
         self.channel = channel
-        self.modem = SimNanomodem(modem_address, channel, self._modem_position, now_s)
+        self.modem = SimNanomodem(
+            modem_address, channel, self._modem_position, now_s, rng=fault_rng
+        )
         # What the firmware is told to open; a test may point it at a device path instead.
         self.modem_port_override: str | None = None
 
@@ -83,9 +99,31 @@ class SimWorld:
         self.step()
         return self.plant.position_m
 
+    def inject_fault(self, device: str, kind: str, start_s: float, duration_s: float) -> None:
+        """Break ``device`` (FAULT_DEVICES) with ``kind`` (hw_sim.faults.FAULT_KINDS).
+
+        The fault acts on [start_s, start_s + duration_s), event loop seconds (hw_sim/faults.py
+        and hw_sim/modem.py give the semantics). ValueError for an unknown device or kind.
+        """
+        if device == "modem":
+            self.modem.inject_fault(kind, start_s, duration_s)
+        elif device in self._faulty:
+            self._faulty[device].inject(kind, start_s, duration_s)
+        else:
+            raise ValueError(f"fault device {device!r} is not one of {', '.join(FAULT_DEVICES)}")
+
     def step(self) -> None:
-        """Bring the physics to the current time (called before every bus transaction)."""
-        self.plant.advance_to(self.now_s())
+        """Bring the physics to the current time (called before every bus transaction).
+
+        Chip fault edges on the way (power lost, data frozen) take effect at their own times.
+        """
+        now_s = self.now_s()
+        faulty = self._faulty.values()
+        while (edge_s := min(f.timeline.next_edge_s for f in faulty)) <= now_s:
+            self.plant.advance_to(edge_s)
+            for f in faulty:
+                f.catch_up(edge_s)
+        self.plant.advance_to(now_s)
 
     def _motor_listener(self, hat_index: int) -> Callable[[int, float | None], None]:
         def on_change(channel: int, throttle: float | None) -> None:

@@ -29,6 +29,8 @@ Simulation choices:
   over mode switches, cleared by a reset): mag and accel 0 -> 3 over ``calibration_time_s``, gyro
   three times faster; sys = the accel/mag level in fusion modes, 0 outside them.
 - The chip starts as after its power-on boot (CONFIG mode, ready).
+- Fault injection (hw_sim/faults.py): ``power_on()``, and ``frozen``, under which the data
+  registers 0x08..0x35 keep the last sample taken (the register interface still works).
 """
 
 import errno
@@ -144,6 +146,9 @@ def _nack(what: str) -> OSError:
 class SimBNO055:
     """A simulated BNO055 at ``address`` fed by ``read_truth()`` -> ImuTruth."""
 
+    BOOT_TIME_S = _RESET_TIME_S
+    """Power-up to first ACK, s (the same boot as after RST_SYS)."""
+
     def __init__(
         self,
         read_truth: Callable[[], ImuTruth],
@@ -166,11 +171,14 @@ class SimBNO055:
         )
         self.mag_hard_iron_ut = tuple(float(v) for v in mag_hard_iron_ut)
         self.calibration_time_s = calibration_time_s
-        self._power_on()
+        self.frozen = False
+        """Fault injection (``stuck``): the data registers stop updating."""
+        self.power_on()
 
     # --- state ----------------------------------------------------------------------------------
 
-    def _power_on(self) -> None:
+    def power_on(self) -> None:
+        """Registers as after boot: CONFIG mode, page 0, calibration lost (boot time: caller's)."""
         self._pages = (_page0_defaults(), _page1_defaults())
         self._page = 0
         self._pointer = 0
@@ -232,7 +240,7 @@ class SimBNO055:
         self._pointer = min(reg, _PAGE_SIZE - 1)
         if reset:
             # The write itself is acknowledged; the chip then reboots.
-            self._power_on()
+            self.power_on()
             self._busy_until_s = self._now_s() + _RESET_TIME_S
 
     def i2c_read(self, n: int) -> bytes:
@@ -273,6 +281,8 @@ class SimBNO055:
         self._sample_slot = None
 
     def _refresh_data(self) -> None:
+        if self.frozen:
+            return
         now = self._now_s()
         slot = math.floor(now * _SAMPLE_RATE_HZ)
         if slot == self._sample_slot:

@@ -10,6 +10,8 @@ compensation maps back to that truth (closed form, rounded to the nearest count)
 Behaviour the chip has and drivers must cope with: NACK (OSError) for ~2.8 ms after a reset; an ADC
 read before the conversion finished returns 0 and spoils that conversion; a second ADC read of the
 same result returns 0. Unknown commands (including PROM word 7, which the chip does not have) NACK.
+Fault injection (hw_sim/faults.py): ``power_on()``, and ``frozen``, under which every conversion
+returns the last D1 or D2 counts the chip produced.
 """
 
 import errno
@@ -72,6 +74,9 @@ def _nack(what: str) -> OSError:
 class SimMS5837:
     """A simulated MS5837 at ``address``; ``read_truth()`` -> (pressure_pa, temperature_c)."""
 
+    BOOT_TIME_S = _RESET_TIME_S
+    """Power-up to first ACK, s: the reset sequence the chip runs at power-on."""
+
     def __init__(
         self,
         read_truth: Callable[[], tuple[float, float]],
@@ -96,7 +101,14 @@ class SimMS5837:
         )
         self.corrupt_prom = False
         """Fault injection: True makes PROM word 1 (C1) read with bit 0 flipped: the CRC fails."""
+        self.frozen = False
+        """Fault injection (``stuck``): conversions repeat the last D1 / D2 counts."""
         self._is_30ba = model == "30BA"
+        self._last_counts: dict[bool, int] = {}  # pressure? -> last D1 (True) / D2 (False) counts
+        self.power_on()
+
+    def power_on(self) -> None:
+        """As after power-up: no conversion, nothing to read (the PROM is non-volatile)."""
         self._busy_until_s = 0.0
         self._out = b""
         self._conversion: tuple[int, float] | None = None  # (counts, ready at s)
@@ -122,8 +134,7 @@ class SimMS5837:
         elif _CMD_D2_FIRST <= cmd < _CMD_D2_FIRST + 2 * _OSR_STEPS and not cmd & 1:
             self._start_conversion(pressure=False, osr_index=(cmd - _CMD_D2_FIRST) >> 1)
         elif cmd == _CMD_RESET:
-            self._conversion = None
-            self._out = b""
+            self.power_on()
             self._busy_until_s = self._now_s() + _RESET_TIME_S
         else:
             raise _nack(f"unknown command 0x{cmd:02x}")
@@ -195,11 +206,15 @@ class SimMS5837:
     def _start_conversion(self, pressure: bool, osr_index: int) -> None:
         # A new convert command replaces any result not yet read, as on the chip.
         now = self._now_s()
-        pressure_pa, temperature_c = self._read_truth()
-        if pressure and self._rng is not None and self.pressure_noise_pa:
-            pressure_pa += self.pressure_noise_pa * float(self._rng.standard_normal())
-        d1, d2 = self.adc_counts(pressure_pa, temperature_c)
-        self._conversion = (d1 if pressure else d2, now + CONVERSION_TIME_MAX_S[osr_index])
+        counts = self._last_counts.get(pressure) if self.frozen else None
+        if counts is None:
+            pressure_pa, temperature_c = self._read_truth()
+            if pressure and self._rng is not None and self.pressure_noise_pa:
+                pressure_pa += self.pressure_noise_pa * float(self._rng.standard_normal())
+            d1, d2 = self.adc_counts(pressure_pa, temperature_c)
+            counts = d1 if pressure else d2
+            self._last_counts[pressure] = counts
+        self._conversion = (counts, now + CONVERSION_TIME_MAX_S[osr_index])
 
     def _take_adc_result(self) -> int:
         conversion = self._conversion

@@ -10,6 +10,10 @@ full-off bits (bit 4 of LEDn_ON_H / LEDn_OFF_H, full-off wins); ALL_LED writes g
 and read 0. Not modelled: MODE2 output options, sub-addresses, all-call, the software-reset general
 call, EXTCLK.
 
+Fault injection (hw_sim/faults.py): ``power_on()`` (outputs off: the listeners hear every motor
+coast), and ``frozen``, under which writes are ACKed and move the register pointer but change no
+register and no output.
+
 Decoding for the physics: ``channel_duty`` is the fraction of each PWM period a channel is high, and
 ``motor_throttle`` turns the Adafruit MotorKit channel triplets (PWM, IN+, IN-) of the TB6612
 drivers into a signed throttle, as MotorKit's DCMotor writes it.
@@ -56,15 +60,25 @@ def _power_on_registers() -> bytearray:
 class SimPCA9685:
     """A simulated PCA9685 at ``address`` with MotorKit motor decoding and change listeners."""
 
+    BOOT_TIME_S = 0.0
+    """Power-up to first ACK, s (the oscillator's 500 us only delays the outputs)."""
+
     def __init__(self, now_s: Callable[[], float], address: int = 0x60) -> None:
         self.address = address
         self._now_s = now_s
+        self._listeners: list[MotorListener] = []
+        self._throttles: list[float | None] = [None] * 4
+        self.frozen = False
+        """Fault injection (``stuck``): writes change no register."""
+        self.power_on()
+
+    def power_on(self) -> None:
+        """Power-on registers (MODE1 0x11 sleeping, all channels full off, PRE_SCALE 0x1E)."""
         self._regs = _power_on_registers()
         self._pointer = 0
         self._restart_pending = False
         self._awake_since_s: float | None = None  # None while sleeping
-        self._listeners: list[MotorListener] = []
-        self._throttles: list[float | None] = [None] * 4
+        self._notify((1, 2, 3, 4))
 
     # --- SimI2CDevice ---------------------------------------------------------------------------
 
@@ -74,6 +88,9 @@ class SimPCA9685:
             return
         reg = data[0]
         auto_increment = self._regs[_MODE1] & _MODE1_AI
+        if self.frozen:
+            self._pointer = (reg + len(data) - 1) & 0xFF if auto_increment else reg
+            return
         first_led = last_led = -1
         all_motors = all_led = False
         for value in data[1:]:

@@ -12,6 +12,8 @@ RH = 100 S_RH / 65535. A result can be read once; a read with no result pending 
 Not modelled: periodic acquisition (0x20xx..0x27xx, 0x2B32 ART, fetch 0xE000) raises
 NotImplementedError, loudly, so a driver change to periodic mode is noticed; the heater's warming
 of the sensor; alerts. Unknown commands are NACKed and set the status "command not processed" bit.
+Fault injection (hw_sim/faults.py): ``power_on()``, and ``frozen``, under which a measurement
+returns the bytes of the last one.
 """
 
 import errno
@@ -31,7 +33,7 @@ _CMD_HEATER_OFF = 0x3066
 _CMD_STATUS = 0xF32D
 _CMD_CLEAR_STATUS = 0x3041
 _CMD_SERIAL = 0x3780
-_SOFT_RESET_TIME_S = 1.5e-3
+_SOFT_RESET_TIME_S = 1.5e-3  # datasheet maximum; power-up (t_PU) is within it too
 _TIME_TOLERANCE_S = 1e-9  # float sums of simulated time may miss an exact wait by a few ulps
 
 # Status register bits (datasheet table "status register")
@@ -65,6 +67,9 @@ def _nack(what: str) -> OSError:
 class SimSHT31:
     """A simulated SHT31 at ``address``; ``read_truth()`` -> (temperature_c, rh_pct)."""
 
+    BOOT_TIME_S = _SOFT_RESET_TIME_S
+    """Power-up to first ACK, s."""
+
     def __init__(
         self,
         read_truth: Callable[[], tuple[float, float]],
@@ -85,6 +90,13 @@ class SimSHT31:
         self.serial_number = serial_number
         self.corrupt_crc = False
         """Fault injection: when True, measurement results carry a wrong temperature CRC."""
+        self.frozen = False
+        """Fault injection (``stuck``): measurements repeat the bytes of the last one."""
+        self._last_measurement: bytes | None = None
+        self.power_on()
+
+    def power_on(self) -> None:
+        """As after power-up: status "reset detected", heater off, no result pending."""
         self.status = _STATUS_AFTER_RESET
         self._busy_until_s = 0.0
         self._result: bytes | None = None
@@ -121,8 +133,7 @@ class SimSHT31:
         elif cmd == _CMD_BREAK:
             self._result = None
         elif cmd == _CMD_SOFT_RESET:
-            self._result = None
-            self.status = _STATUS_AFTER_RESET
+            self.power_on()
             self._busy_until_s = self._now_s() + _SOFT_RESET_TIME_S
         elif (cmd >> 8) in _PERIODIC_MSB or cmd in (_CMD_ART, _CMD_FETCH):
             raise NotImplementedError(f"SimSHT31: periodic mode (0x{cmd:04x}) is not simulated")
@@ -156,6 +167,9 @@ class SimSHT31:
         self._ready_at_s = ready_at_s
 
     def _measure(self, ready_at_s: float) -> None:
+        if self.frozen and self._last_measurement is not None:
+            self._set_result(self._last_measurement, ready_at_s)
+            return
         temperature_c, rh_pct = self._read_truth()
         if self._rng is not None:
             noise = self._rng.standard_normal(2)
@@ -166,4 +180,5 @@ class SimSHT31:
         t_bytes = bytearray(_word_with_crc(s_t))
         if self.corrupt_crc:
             t_bytes[2] ^= 0x01
-        self._set_result(bytes(t_bytes) + _word_with_crc(s_rh), ready_at_s)
+        self._last_measurement = bytes(t_bytes) + _word_with_crc(s_rh)
+        self._set_result(self._last_measurement, ready_at_s)
