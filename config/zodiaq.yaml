@@ -62,7 +62,7 @@ sensors:                        # hardware.md 1: one I2C bus
 
 control:                        # model.md 5: depth and heading closed loop, planar open loop
   rate_hz: 20.0                 # Hz, control tick
-  sensor_timeout_s: 1.0         # s, older samples are stale
+  sensor_timeout_s: 1.0         # s, older samples are stale; more than every sensor and tick period
   depth:                        # speed-limited cascade with integral action
     v_max_mps: 0.035            # m/s (full-cap speed is about 0.04 m/s; model.md 6)
     a_max_mps2: 0.003           # m/s^2
@@ -92,8 +92,26 @@ link:                           # Nanomodem v3, hardware.md 7
 logging:
   dir: /var/log/zodiaq
   flush_s: 1.0                  # s, longest time between flushes to the SD card
+  max_file_mb: 50.0             # MB, a log file is rotated at this size
+  min_free_mb: 200.0            # MB, the oldest run logs are deleted to keep this much disk free
 
-safety:
-  max_depth_m: 2.5              # m, deepest the prototype was tested (paper)
+safety:                         # failsafes; each names its cause in the status and the event log
+  max_depth_m: 2.5              # m, deepest the prototype was tested (paper); also the DEPTH limit
+  max_depth_margin_m: 0.2       # m, the max_depth failsafe fires deeper than max_depth_m + this
   max_hull_temp_c: 60.0         # C, inside the hull
+  over_temp_s: 10.0             # s, hull at or above max_hull_temp_c this long -> over_temperature
   max_hull_rh_pct: 85.0         # %RH, inside the hull; rising humidity means a leak
+  leak_rh_rise_pct: 10.0        # %RH above the start-up baseline -> leak
+  leak_rh_rate_pct_per_min: 1.0 # %RH/min rise sustained for leak_rh_rate_window_s -> leak
+  leak_rh_rate_window_s: 120.0  # s
+  link_loss_s: 600.0            # s without a new authenticated frame -> link_loss
+  endurance_s: 3000.0           # s since leaving IDLE -> endurance (surface)
+  endurance_hard_s: 3600.0      # s since leaving IDLE -> motors off; more than endurance_s
+  sensor_lost_s: 1.0            # s without a valid depth/IMU sample -> depth_sensor_lost/imu_lost
+  loop_stall_s: 1.0             # s without a control tick -> the watchdog thread stops the motors
+  surface_depth_m: 0.1          # m, SURFACE rises to this depth and holds it (depth control only)
+  blind_ascent_throttle: 0.5    # upward-pushing motors surfacing without depth; <= motors.cap
+  blind_ascent_s: 120.0         # s, longest blind ascent before the motors stop
+  max_accel_s: 120.0            # s, an accel command without a duration ends after this
+  max_direct_s: 120.0           # s, DIRECT (motors command) throttles end after this unless renewed
+  zero_max_age_s: 21600.0       # s (6 h), an older depth zero fails the pre-arm check

@@ -5,16 +5,44 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 from pathlib import Path
 
 from hw_sim.runner import DEFAULT_CONFIG, SimRunError, print_progress, run_scenario
-from hw_sim.scenario import ScenarioError, load_scenario, shipped_scenarios
+from hw_sim.scenario import SEED_MAX, ScenarioError, load_scenario, shipped_scenarios
+from zodiaq_fw.cli import OneLineParser, writable_dir_problem
 from zodiaq_fw.errors import ZodiaqError
 
 
+def _seed(text: str) -> int:
+    try:
+        seed = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"want a whole number, got {text!r}") from None
+    if not 0 <= seed <= SEED_MAX:
+        raise argparse.ArgumentTypeError(f"want 0..{SEED_MAX}, got {seed}")
+    return seed
+
+
+def _output_problem(args: argparse.Namespace) -> str | None:
+    """Why the run's outputs could not be written, found before the run rather than after it."""
+    if (problem := writable_dir_problem(args.log_dir)) is not None:
+        return f"--log-dir {args.log_dir}: cannot write there: {problem}"
+    summary: Path | None = args.summary
+    if summary is None:
+        return None
+    if summary.is_dir():
+        return f"--summary {summary}: is a directory"
+    if (problem := writable_dir_problem(summary.parent)) is not None:
+        return f"--summary {summary}: cannot write in {summary.parent}: {problem}"
+    if summary.exists() and not os.access(summary, os.W_OK):
+        return f"--summary {summary}: not writable"
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="zodiaq-sim",
         description="Fly the simulated ZodiAq through a scenario and print a JSON summary.",
     )
@@ -24,7 +52,9 @@ def main(argv: list[str] | None = None) -> int:
         default="square",
         help=f"a YAML file or one of: {', '.join(shipped_scenarios())} (default: square)",
     )
-    parser.add_argument("--seed", type=int, help="random seed (default: the scenario's)")
+    parser.add_argument(
+        "--seed", type=_seed, help=f"random seed 0..{SEED_MAX} (default: the scenario's)"
+    )
     parser.add_argument("--summary", type=Path, help="also write the summary JSON here")
     parser.add_argument(
         "--log-dir", type=Path, default=Path("runs"), help="where run logs go (default: runs/)"
@@ -40,16 +70,19 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     try:
-        scn = load_scenario(args.scenario)
+        scn = load_scenario(args.scenario, args.config)
+        if (problem := _output_problem(args)) is not None:
+            print(f"zodiaq-sim: error: {problem}", file=sys.stderr)
+            return 2
+        seed = scn.seed if args.seed is None else args.seed
         if not args.quiet:
             print(
-                f"zodiaq-sim: {scn.name}, {scn.duration_s:.0f} s simulated, "
-                f"seed {args.seed or scn.seed}",
+                f"zodiaq-sim: {scn.name}, {scn.duration_s:.0f} s simulated, seed {seed}",
                 file=sys.stderr,
             )
         summary = run_scenario(
             scn,
-            seed=args.seed,
+            seed=seed,
             log_dir=args.log_dir,
             config_path=args.config,
             realtime=args.realtime,
@@ -64,7 +97,6 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     text = json.dumps(summary)
     if args.summary is not None:
-        args.summary.parent.mkdir(parents=True, exist_ok=True)
         args.summary.write_text(text + "\n")
     if not args.quiet:
         print(

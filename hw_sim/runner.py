@@ -26,12 +26,12 @@ from hw_sim.acoustic import AcousticChannel
 from hw_sim.attacker import Attacker
 from hw_sim.modem import SimNanomodem
 from hw_sim.pty_bridge import PtyBridge, open_pty_modem
-from hw_sim.scenario import Scenario, TimedAttack, TimedCommand
+from hw_sim.scenario import SHIPPED_CONFIG, Scenario, TimedAttack, TimedCommand
 from hw_sim.summary import Records, summarize
 from hw_sim.vtime import VirtualTimeLoop, vendor_sleeps_on
 from hw_sim.world import TRUTH_COLUMNS, SimWorld
 from zodiaq_fw.config import Config, load_config
-from zodiaq_fw.daemon import Daemon
+from zodiaq_fw.daemon import DIVE_MARKER, Daemon
 from zodiaq_fw.drivers.nanomodem import Nanomodem
 from zodiaq_fw.hal import InlineBusWorker, Platform
 from zodiaq_fw.link.keyfile import SequenceStore
@@ -39,7 +39,7 @@ from zodiaq_fw.tools.surface import Exchange, SurfaceClient
 
 log = logging.getLogger(__name__)
 
-DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "config" / "zodiaq.yaml"
+DEFAULT_CONFIG = SHIPPED_CONFIG
 Progress = Callable[[float, float], None]
 
 
@@ -60,17 +60,29 @@ def sim_config(cfg: Config, state_dir: Path) -> Config:
     )
 
 
+# The simulated wall clock: Unix time at the run's loop time 0 (2026-06-01 10:00 UTC), so the
+# ages the firmware keeps across restarts (the depth zero) are the same in every run.
+SIM_EPOCH_UNIX_S = 1_780_308_000.0
+# The depth zero was taken on deck this long before the run started (s).
+ZERO_TAKEN_BEFORE_S = 600.0
+# systemd's RestartSec: a killed daemon starts again this long after (s).
+RESTART_S = 2.0
+
+
 def make_state_files(state_dir: Path, seed: int, surface_pressure_pa: float | None) -> bytes:
     """This run's robot state as after preparing a dive; returns the pre-shared key.
 
     The depth zero taken on deck before the robot went in (the pool's air pressure; None: never
-    zeroed), a fresh key (mode 0600, deterministic for the seed), no sequence numbers used yet.
+    zeroed), a fresh key (mode 0600, deterministic for the seed), no sequence numbers used yet,
+    no dive in progress.
     """
     state_dir.mkdir(parents=True, exist_ok=True)
     for stale in (*state_dir.glob("*.seq"), state_dir / "surface_pressure"):
         stale.unlink(missing_ok=True)
+    (state_dir / DIVE_MARKER).unlink(missing_ok=True)
     if surface_pressure_pa is not None:
-        (state_dir / "surface_pressure").write_text(f"{surface_pressure_pa:.1f}\n")
+        taken_s = SIM_EPOCH_UNIX_S - ZERO_TAKEN_BEFORE_S
+        (state_dir / "surface_pressure").write_text(f"{surface_pressure_pa:.1f} {taken_s:.0f}\n")
     key = np.random.default_rng([seed, 0x5EC]).integers(0, 256, 32, dtype=np.uint8).tobytes()
     path = state_dir / "link.key"
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
@@ -81,12 +93,22 @@ def make_state_files(state_dir: Path, seed: int, surface_pressure_pa: float | No
 
 
 class _Recorder:
-    """Collects per-tick columns (mission time) and what the PCA9685 registers hold."""
+    """Collects per-tick columns (mission time) and what the PCA9685 registers hold, also
+    between ticks and while no daemon runs (every register change, with its loop time)."""
 
     def __init__(self, world: SimWorld) -> None:
         self.world = world
         self.origin_s = math.nan
         self.columns: dict[str, list[float]] = {name: [] for name in Records.__dataclass_fields__}
+        self.motor_changes: list[tuple[float, float]] = []  # (loop time, max |decoded throttle|)
+        for hat in world.hats:
+            hat.add_listener(self._on_motor_change)
+
+    def _on_motor_change(self, _motor: int, _throttle: float | None) -> None:
+        self.motor_changes.append((self.world.now_s(), self._max_decoded()))
+
+    def _max_decoded(self) -> float:
+        return max((abs(t) for t in self.world.decoded_throttles() if t is not None), default=0.0)
 
     def __call__(self, row: Mapping[str, Any]) -> None:
         if math.isnan(self.origin_s):
@@ -95,8 +117,15 @@ class _Recorder:
         columns["t_s"].append(row["t_s"] - self.origin_s)
         for name in _ROW_COLUMNS:
             columns[name].append(math.nan if row[name] is None else float(row[name]))
-        decoded = [abs(t) for t in self.world.decoded_throttles() if t is not None]
-        columns["max_decoded_throttle"].append(max(decoded, default=0.0))
+        columns["max_decoded_throttle"].append(self._max_decoded())
+
+    def motors_stopped_after(self, t_s: float) -> dict[str, float | None]:
+        """How long after t_s (loop time) every motor first read stopped at the PCA9685s."""
+        before = [m for t, m in self.motor_changes if t <= t_s]
+        if not before or before[-1] == 0.0:
+            return {"motors_zero_after_s": 0.0}
+        after = [t for t, m in self.motor_changes if t > t_s and m == 0.0]
+        return {"motors_zero_after_s": round(after[0] - t_s, 4) if after else None}
 
     def records(self) -> Records:
         return Records(**{name: np.array(values) for name, values in self.columns.items()})
@@ -188,8 +217,51 @@ def _open_console(station: SurfaceStation, daemon: Daemon, channel: AcousticChan
     return bridge
 
 
+@dataclass
+class _Run:
+    """The daemons of one scenario run: the first, and one more after every KILL."""
+
+    daemons: list[Daemon]
+    make: Callable[[int], Daemon]  # a fresh daemon for the n-th restart
+    killed_at_s: list[float] = field(default_factory=list)
+    signals: list[tuple[float, str]] = field(default_factory=list)  # (loop time, name)
+
+    @property
+    def current(self) -> Daemon:
+        return self.daemons[-1]
+
+    def signal(self, name: str, now_s: float) -> None:
+        """Deliver a signal as the daemon's handlers (or the kernel, for KILL) would."""
+        self.signals.append((now_s, name))
+        if name == "KILL":
+            self.killed_at_s.append(now_s)
+            self.current.kill()
+        else:
+            self.current.request_stop(f"SIG{name}")
+
+
+def _inject(world: SimWorld, scn: Scenario, origin_s: float, run: _Run) -> None:
+    """Schedule the scenario's pushes, faults, leaks, heat, silences and signals."""
+    loop = asyncio.get_running_loop()
+    for e in scn.events:
+        if e.force_n != (0.0, 0.0, 0.0):
+            world.plant.add_force(e.force_n, origin_s + e.at_s, e.duration_s)
+        else:
+            world.plant.add_torque(e.torque_nm, origin_s + e.at_s, e.duration_s)
+    for f in scn.faults:
+        world.inject_fault(f.device, f.kind, origin_s + f.at_s, f.duration_s)
+    for leak in scn.leaks:
+        world.plant.add_leak(leak.rh_pct_per_min, origin_s + leak.at_s)
+    for heat in scn.heats:
+        world.plant.add_heat(heat.c_per_min, origin_s + heat.at_s)
+    for quiet in scn.silences:
+        world.channel.add_silence(origin_s + quiet.at_s, quiet.duration_s)
+    for sig in scn.signals:
+        loop.call_at(origin_s + sig.at_s, lambda name=sig.signal: run.signal(name, loop.time()))
+
+
 async def _mission(
-    daemon: Daemon,
+    run: _Run,
     world: SimWorld,
     station: SurfaceStation,
     scn: Scenario,
@@ -199,12 +271,13 @@ async def _mission(
     handle_signals: bool,
 ) -> int:
     loop = asyncio.get_running_loop()
-    run = asyncio.create_task(daemon.run(install_signal_handlers=handle_signals))
+    daemon = run.current
+    task = asyncio.create_task(daemon.run(install_signal_handlers=handle_signals))
     ready = asyncio.create_task(daemon.ready.wait())
-    await asyncio.wait([run, ready], return_when=asyncio.FIRST_COMPLETED)
+    await asyncio.wait([task, ready], return_when=asyncio.FIRST_COMPLETED)
     if not daemon.ready.is_set():
         ready.cancel()
-        return await run
+        return await task
     origin = loop.time()
     recorder.origin_s = origin
     console = _open_console(station, daemon, world.channel) if realtime else None
@@ -215,22 +288,26 @@ async def _mission(
 
     for a in scn.attacks:
         loop.call_at(origin + a.at_s, start_attack, a)
-    for e in scn.events:
-        if e.force_n != (0.0, 0.0, 0.0):
-            world.plant.add_force(e.force_n, origin + e.at_s, e.duration_s)
-        else:
-            world.plant.add_torque(e.torque_nm, origin + e.at_s, e.duration_s)
+    _inject(world, scn, origin, run)
     if progress is not None:
         for k in range(1, 10):
             loop.call_at(
                 origin + scn.duration_s * k / 10, progress, scn.duration_s * k / 10, scn.duration_s
             )
-    loop.call_at(origin + scn.duration_s, daemon.request_stop, "end of scenario")
+    end_s = origin + scn.duration_s
+    loop.call_at(end_s, lambda: run.current.request_stop("end of scenario"))
     try:
-        code = await run
+        code = await task
+        # A killed daemon is started again by systemd (Restart=always, RestartSec).
+        while run.current._killed and loop.time() < end_s:
+            await asyncio.sleep(min(RESTART_S, end_s - loop.time()))
+            if loop.time() >= end_s:
+                break
+            run.daemons.append(run.make(len(run.daemons)))
+            code = await run.current.run(install_signal_handlers=handle_signals)
     finally:
-        for task in background:
-            task.cancel()
+        for job in background:
+            job.cancel()
         outcomes = await asyncio.gather(*background, return_exceptions=True)
         await station.client.modem.close()
         if console is not None:
@@ -267,7 +344,7 @@ def run_scenario(
             (run_dir / old).unlink(missing_ok=True)
         zeroed_pa = scn.plant.surface_pressure_pa if scn.zeroed_on_deck else None
         key = make_state_files(state_dir, seed, zeroed_pa)
-        cfg = sim_config(load_config(config_path), state_dir)
+        cfg = sim_config(load_config(config_path, scn.config_overrides), state_dir)
         channel = AcousticChannel(
             np.random.default_rng([seed, 0xAC]),
             loop.call_at,
@@ -295,29 +372,44 @@ def run_scenario(
             modem_port=world.modem_port_override or world.modem,
             truth=world.truth,
             truth_columns=TRUTH_COLUMNS,
+            wall_time=lambda: SIM_EPOCH_UNIX_S + loop.time(),
         )
-        daemon = Daemon(cfg, platform, run_dir)
         recorder = _Recorder(world)
-        daemon.tick_observers.append(recorder)
+
+        def make_daemon(restarts: int) -> Daemon:
+            folder = run_dir if restarts == 0 else run_dir / f"restart-{restarts}"
+            daemon = Daemon(cfg, platform, folder)
+            daemon.tick_observers.append(recorder)
+            return daemon
+
+        run = _Run([make_daemon(0)], make_daemon)
         with vendor_sleeps_on(loop):
             code = loop.run_until_complete(
-                _mission(daemon, world, station, scn, recorder, progress, realtime, handle_signals)
+                _mission(run, world, station, scn, recorder, progress, realtime, handle_signals)
             )
     finally:
         loop.close()
     wall_s = time.perf_counter() - wall_start
     if code != 0:
-        raise SimRunError(f"daemon exited with code {code}: {daemon.exit_reason}")
+        raise SimRunError(f"daemon exited with code {code}: {run.current.exit_reason}")
+    origin = recorder.origin_s
     summary = summarize(
         recorder.records(),
         scn,
         seed=seed,
         wall_s=wall_s,
         i2c_bytes=world.bus.total_bytes,
-        failsafes=daemon.failsafe_log,
+        failsafes=[
+            {**f, "at_s": round(f["at_s"] - origin, 2)} for d in run.daemons for f in d.failsafe_log
+        ],
         log_path=str(run_dir / "telemetry.csv"),
     )
-    summary["link"] = link_summary(station, daemon, channel, recorder.origin_s)
+    summary["link"] = link_summary(station, run.daemons, channel, origin)
+    summary["restarts"] = len(run.daemons) - 1
+    summary["signals"] = [
+        {"at_s": round(t - origin, 2), "signal": name, **recorder.motors_stopped_after(t)}
+        for t, name in run.signals
+    ]
     return summary
 
 
@@ -329,12 +421,12 @@ def _reply_word(ex: Exchange) -> str | None:
 
 
 def link_summary(
-    station: SurfaceStation, daemon: Daemon, channel: AcousticChannel, origin_s: float
+    station: SurfaceStation, daemons: list[Daemon], channel: AcousticChannel, origin_s: float
 ) -> dict[str, Any]:
     """What crossed the water: the operator's exchanges, the robot's verdicts, the attacker's."""
-    robot = daemon.link.stats if daemon.link else None
+    links = [d.link for d in daemons if d.link is not None]
     operator_frames = {bytes(f) for f in station.client.sent_frames}
-    executed = list(daemon.link.executed_frames) if daemon.link else []
+    executed = [f for link in links for f in link.executed_frames]
     # An attacker frame counts as accepted if the robot executed a frame the operator never sent,
     # or executed one of the operator's frames more than once (a successful replay).
     foreign = sum(1 for f in executed if f not in operator_frames)
@@ -344,9 +436,9 @@ def link_summary(
         "unfinished": station.scheduled - len(station.exchanges),  # cut off by the scenario's end
         "acked": sum(1 for _, _, ex in station.exchanges if ex.reply is not None),
         "retries": station.client.stats.retries,
-        "executed": robot.executed if robot else 0,
-        "repeats": robot.repeats if robot else 0,
-        "rejected": robot.rejected if robot else 0,
+        "executed": sum(link.stats.executed for link in links),
+        "repeats": sum(link.stats.repeats for link in links),
+        "rejected": sum(link.stats.rejected for link in links),
         "attacker_sent": len(station.attacker.sent),
         "attacker_accepted": foreign + extra,
         "attacker_done_s": None

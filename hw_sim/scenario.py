@@ -1,13 +1,19 @@
 """Scenario files: what the operator sends and what is done to the robot, at simulated times.
 
-A scenario is YAML (keys in the README); loading checks every key and value and fails with one
-line naming the key path. Times are seconds after the daemon is ready (sensors answering), so a
+A scenario is YAML (keys in the README), read with the firmware config's YAML rules
+(zodiaq_fw.config.load_yaml); loading checks every key and value and fails with one line naming
+the key path. Commands are checked at load time against the limits the daemon would apply under
+the firmware config the scenario runs with (the shipped one, or --config, with the scenario's
+``config:`` overrides merged in), so a command the robot would refuse is refused before the run,
+not reported after it. Times are seconds after the daemon is ready (sensors answering), so a
 scenario does not depend on how long start-up takes.
 """
 
 from __future__ import annotations
 
 import math
+import os
+import re
 from collections.abc import Mapping
 from collections.abc import Set as AbstractSet
 from dataclasses import dataclass, field
@@ -15,12 +21,17 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-import yaml
-
+from hw_sim.faults import FAULT_KINDS
 from hw_sim.plant import PlantParams
+from hw_sim.world import FAULT_DEVICES
+from zodiaq_fw.config import Config, load_config, load_yaml
+from zodiaq_fw.daemon import command_limits
+from zodiaq_fw.errors import ConfigError
 from zodiaq_fw.link.commands import (
     AccelCommand,
+    ClearCommand,
     Command,
+    CommandLimits,
     DepthCommand,
     HeadingCommand,
     HoldCommand,
@@ -33,7 +44,26 @@ from zodiaq_fw.link.commands import (
     StopCommand,
     SurfaceCommand,
     ZeroDepthCommand,
+    validate,
 )
+
+SHIPPED_CONFIG = Path(__file__).resolve().parent.parent / "config" / "zodiaq.yaml"
+"""The firmware config a scenario is checked against unless told otherwise."""
+
+MAX_DURATION_S = 86_400.0
+"""Longest scenario (s): a day of simulated time is minutes of wall time."""
+SEED_MAX = 2**32 - 1
+MAX_ATTACK_COUNT = 100_000
+MAX_RETRIES = 100
+MAX_START_DEPTH_M = 100.0
+MAX_RATE_PER_MIN = 100.0
+"""Fastest humidity (%RH/min) or temperature (C/min) rise of a leak or heat event."""
+
+ATTACKS = ("replay", "forge", "garbage")
+SIGNALS = ("TERM", "INT", "HUP", "QUIT", "KILL")
+
+_NAME = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9._-]{0,63}")
+"""A run's directory is <log-dir>/<name>-seed<N>: a plain file name, never a path."""
 
 
 class ScenarioError(ValueError):
@@ -76,7 +106,47 @@ class TimedAttack:
     count: int
 
 
-ATTACKS = ("replay", "forge", "garbage")
+@dataclass(frozen=True)
+class TimedFault:
+    """A simulated part misbehaves for duration_s (s): device in hw_sim.world.FAULT_DEVICES,
+    kind in hw_sim.faults.FAULT_KINDS (what each does: hw_sim/faults.py, hw_sim/modem.py)."""
+
+    at_s: float
+    device: str
+    kind: str
+    duration_s: float
+
+
+@dataclass(frozen=True)
+class TimedLeak:
+    """Humidity inside the hull starts rising at rh_pct_per_min (%RH/min)."""
+
+    at_s: float
+    rh_pct_per_min: float
+
+
+@dataclass(frozen=True)
+class TimedHeat:
+    """The hull temperature starts rising at c_per_min (C/min)."""
+
+    at_s: float
+    c_per_min: float
+
+
+@dataclass(frozen=True)
+class TimedSignal:
+    """A signal to the daemon: TERM, INT, HUP, QUIT, or KILL (then restarted as systemd would)."""
+
+    at_s: float
+    signal: str
+
+
+@dataclass(frozen=True)
+class TimedSilence:
+    """The water carries nothing for duration_s (s)."""
+
+    at_s: float
+    duration_s: float
 
 
 @dataclass(frozen=True)
@@ -90,6 +160,13 @@ class Scenario:
     commands: tuple[TimedCommand, ...]
     events: tuple[TimedEvent, ...] = field(default=())
     attacks: tuple[TimedAttack, ...] = field(default=())
+    faults: tuple[TimedFault, ...] = field(default=())
+    leaks: tuple[TimedLeak, ...] = field(default=())
+    heats: tuple[TimedHeat, ...] = field(default=())
+    signals: tuple[TimedSignal, ...] = field(default=())
+    silences: tuple[TimedSilence, ...] = field(default=())
+    # The scenario's config:, to deep-merge over the firmware config (checked at load time).
+    config_overrides: Mapping[str, Any] = field(default_factory=dict)
     link: LinkParams = field(default_factory=LinkParams)
     score_from_s: float = 0.0
     zeroed_on_deck: bool = True  # the robot's depth zero was taken at the surface before the run
@@ -109,30 +186,61 @@ _COMMANDS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "mission": (("mission",), ()),
     "mission_abort": ((), ()),
     "zero_depth": ((), ()),
+    "clear": ((), ()),
 }
+
+
+def _shown(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 80 else text[:76] + " ..."
 
 
 def _fail(where: str, problem: str) -> ScenarioError:
     return ScenarioError(f"{where.rstrip(':')}: {problem}")
 
 
-def _number(where: str, value: Any, minimum: float | None = None) -> float:
+def _number(
+    where: str,
+    value: Any,
+    low: float | None = None,
+    high: float | None = None,
+    *,
+    above: float | None = None,
+    high_is: str = "",
+) -> float:
+    """value as a float, >= low, > above, <= high (high_is names the bound in messages)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise _fail(where, f"expected a number, got {value!r}")
-    if minimum is not None and value < minimum:
-        raise _fail(where, f"must be >= {minimum}, got {value!r}")
+        raise _fail(where, f"expected a number, got {_shown(value)}")
+    if low is not None and value < low:
+        raise _fail(where, f"must be >= {low:g}, got {_shown(value)}")
+    if above is not None and value <= above:
+        raise _fail(where, f"must be > {above:g}, got {_shown(value)}")
+    if high is not None and value > high:
+        raise _fail(where, f"must be <= {high:g}{high_is}, got {_shown(value)}")
     return float(value)
+
+
+def _whole(where: str, value: Any, low: int, high: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        raise _fail(where, f"expected a whole number {low}..{high}, got {_shown(value)}")
+    return value
 
 
 def _flag(where: str, value: Any) -> bool:
     if not isinstance(value, bool):
-        raise _fail(where, f"expected true or false, got {value!r}")
+        raise _fail(where, f"expected true or false, got {_shown(value)}")
+    return value
+
+
+def _choice(where: str, value: Any, allowed: tuple[str, ...], what: str) -> str:
+    if not isinstance(value, str) or value not in allowed:
+        raise _fail(where, f"unknown {what} {_shown(value)}; allowed: {', '.join(allowed)}")
     return value
 
 
 def _vector(where: str, value: Any) -> tuple[float, float, float]:
     if not isinstance(value, (list, tuple)) or len(value) != 3:
-        raise _fail(where, f"expected a list of 3 numbers, got {value!r}")
+        raise _fail(where, f"expected a list of 3 numbers, got {_shown(value)}")
     x, y, z = (_number(f"{where}[{i}]", v) for i, v in enumerate(value))
     return x, y, z
 
@@ -141,7 +249,7 @@ def _mapping(
     where: str, value: Any, allowed: AbstractSet[str], required: AbstractSet[str] = frozenset()
 ) -> dict[str, Any]:
     if not isinstance(value, Mapping):
-        raise _fail(where, f"expected a mapping, got {value!r}")
+        raise _fail(where, f"expected a mapping, got {_shown(value)}")
     sep = " " if where.endswith(":") else "."
     unknown = sorted(str(k) for k in value if k not in allowed)
     if unknown:
@@ -154,18 +262,85 @@ def _mapping(
     return dict(value)
 
 
-def _command(where: str, raw: Any) -> TimedCommand:
+def _optional(body: Mapping[str, Any], key: str, empty: Any) -> Any:
+    """body[key], or empty when the key is absent or null (a falsy 0 or '' is still checked)."""
+    value = body.get(key)
+    return empty if value is None else value
+
+
+def _at(where: str, body: Mapping[str, Any], duration_s: float) -> float:
+    return _number(f"{where}.at_s", body["at_s"], 0.0, duration_s, high_is=" (duration_s)")
+
+
+def _beyond(cmd: Command, limits: CommandLimits) -> tuple[str, str, str]:
+    """(key, value, what the robot accepts) for a command validate() refuses."""
+    match cmd:
+        case DepthCommand(depth_m=depth_m):
+            return "depth_m", f"{depth_m:g}", f"0..{limits.max_depth_m:g} m (safety.max_depth_m)"
+        case RotateCommand(delta_deg=delta_deg):
+            return (
+                "delta_deg",
+                f"{delta_deg:g}",
+                f"-{limits.max_rotate_deg:g}..{limits.max_rotate_deg:g} deg",
+            )
+        case AccelCommand(x_mps2=x, y_mps2=y, duration_s=duration_s):
+            if math.hypot(x, y) > limits.max_accel_mps2:
+                return (
+                    "x_mps2",
+                    f"({x:g}, {y:g})",
+                    f"hypot(x_mps2, y_mps2) <= {limits.max_accel_mps2:g} m/s^2",
+                )
+            return "duration_s", f"{duration_s:g}", f"0 < duration_s <= {limits.max_duration_s:g} s"
+        case MotorsCommand(throttles=throttles):
+            motor, throttle = next(
+                (m, t) for m, t in enumerate(throttles, start=1) if abs(t) > limits.cap
+            )
+            return (
+                f"throttles.{motor}",
+                f"{throttle:g}",
+                f"-{limits.cap:g}..{limits.cap:g} (motors.cap)",
+            )
+    return "cmd", repr(cmd), "a command the robot accepts"
+
+
+def _check_sendable(where: str, cmd: Command, limits: CommandLimits, beyond: bool) -> None:
+    """Refuse what the robot would NAK for its values, unless beyond_limits says it should."""
+    reason = validate(cmd, limits)
+    if reason is not None and not beyond:
+        key, value, allowed = _beyond(cmd, limits)
+        raise _fail(
+            f"{where}.{key}",
+            f"{value} is beyond the robot's limits (it would answer NAK {reason.name}); "
+            f"allowed: {allowed} (or beyond_limits: true to send it anyway)",
+        )
+    if reason is None and beyond:
+        raise _fail(f"{where}.beyond_limits", "the command is within the robot's limits")
+    try:
+        cmd.encode_args()
+    except ValueError as err:
+        raise _fail(where, f"cannot be sent in a command frame: {err}") from None
+
+
+def _command(where: str, raw: Any, duration_s: float, limits: CommandLimits) -> TimedCommand:
     if not isinstance(raw, Mapping) or "cmd" not in raw:
-        raise _fail(where, f"expected a mapping with 'cmd', got {raw!r}")
+        raise _fail(where, f"expected a mapping with 'cmd', got {_shown(raw)}")
     name = raw["cmd"]
-    if name not in _COMMANDS:
-        raise _fail(f"{where}.cmd", f"unknown command {name!r}; allowed: {', '.join(_COMMANDS)}")
+    if not isinstance(name, str) or name not in _COMMANDS:
+        raise _fail(
+            f"{where}.cmd", f"unknown command {_shown(name)}; allowed: {', '.join(_COMMANDS)}"
+        )
     required, optional = _COMMANDS[name]
     body = _mapping(
-        where, raw, {"at_s", "cmd", "settle_s", *required, *optional}, {"at_s", *required}
+        where,
+        raw,
+        {"at_s", "cmd", "settle_s", "beyond_limits", *required, *optional},
+        {"at_s", *required},
     )
-    at_s = _number(f"{where}.at_s", body["at_s"], 0.0)
-    settle_s = _number(f"{where}.settle_s", body.get("settle_s", 0.0), 0.0)
+    at_s = _at(where, body, duration_s)
+    settle_s = _number(
+        f"{where}.settle_s", body.get("settle_s", 0.0), 0.0, duration_s, high_is=" (duration_s)"
+    )
+    beyond = _flag(f"{where}.beyond_limits", body.get("beyond_limits", False))
     arg = {
         k: body[k]
         for k in (*required, *optional)
@@ -194,19 +369,17 @@ def _command(where: str, raw: Any) -> TimedCommand:
             command = MissionAbortCommand()
         case "zero_depth":
             command = ZeroDepthCommand()
+        case "clear":
+            command = ClearCommand()
         case "mission":
             names = {m.name.lower(): m for m in MissionId}
-            if body["mission"] not in names:
-                raise _fail(
-                    f"{where}.mission",
-                    f"unknown mission {body['mission']!r}; allowed: {', '.join(names)}",
-                )
-            command = MissionStartCommand(names[body["mission"]])
+            mission = _choice(f"{where}.mission", body["mission"], tuple(names), "mission")
+            command = MissionStartCommand(names[mission])
         case _:
             throttles = body["throttles"]
             if not isinstance(throttles, Mapping) or not throttles:
                 raise _fail(
-                    f"{where}.throttles", f"expected motor: throttle pairs, got {throttles!r}"
+                    f"{where}.throttles", f"expected motor: throttle pairs, got {_shown(throttles)}"
                 )
             for motor in throttles:
                 if isinstance(motor, bool) or not isinstance(motor, int) or not 1 <= motor <= 12:
@@ -214,54 +387,153 @@ def _command(where: str, raw: Any) -> TimedCommand:
             command = MotorsCommand.of(
                 {m: _number(f"{where}.throttles.{m}", v) for m, v in throttles.items()}
             )
+    _check_sendable(where, command, limits, beyond)
     return TimedCommand(at_s=at_s, command=command, settle_s=settle_s)
 
 
-def _attack(where: str, body: Any) -> TimedAttack:
-    body = _mapping(where, body, {"at_s", "attack", "count"}, {"at_s", "attack", "count"})
-    if body["attack"] not in ATTACKS:
-        raise _fail(
-            f"{where}.attack", f"unknown attack {body['attack']!r}; allowed: {', '.join(ATTACKS)}"
-        )
-    count = body["count"]
-    if isinstance(count, bool) or not isinstance(count, int) or count < 1:
-        raise _fail(f"{where}.count", f"expected a positive integer, got {count!r}")
-    return TimedAttack(_number(f"{where}.at_s", body["at_s"], 0.0), body["attack"], count)
+def _attack(where: str, raw: Any, duration_s: float) -> TimedAttack:
+    body = _mapping(where, raw, {"at_s", "attack", "count"}, {"at_s", "attack", "count"})
+    attack = _choice(f"{where}.attack", body["attack"], ATTACKS, "attack")
+    count = _whole(f"{where}.count", body["count"], 1, MAX_ATTACK_COUNT)
+    return TimedAttack(_at(where, body, duration_s), attack, count)
+
+
+def _push(where: str, raw: Any, duration_s: float) -> TimedEvent:
+    body = _mapping(
+        where, raw, {"at_s", "duration_s", "push_n", "twist_nm"}, {"at_s", "duration_s"}
+    )
+    at_s = _at(where, body, duration_s)
+    lasts_s = _number(f"{where}.duration_s", body["duration_s"], 0.0)
+    if "push_n" in body:
+        return TimedEvent(at_s, lasts_s, force_n=_vector(f"{where}.push_n", body["push_n"]))
+    twist = _number(f"{where}.twist_nm", body["twist_nm"])
+    return TimedEvent(at_s, lasts_s, torque_nm=(0.0, 0.0, twist))
+
+
+def _fault(where: str, raw: Any, duration_s: float) -> TimedFault:
+    body = _mapping(where, raw, {"at_s", "fault"}, {"at_s", "fault"})
+    keys = {"device", "kind", "duration_s"}
+    fault = _mapping(f"{where}.fault", body["fault"], keys, keys)
+    return TimedFault(
+        _at(where, body, duration_s),
+        _choice(f"{where}.fault.device", fault["device"], FAULT_DEVICES, "device"),
+        _choice(f"{where}.fault.kind", fault["kind"], FAULT_KINDS, "fault kind"),
+        _number(
+            f"{where}.fault.duration_s",
+            fault["duration_s"],
+            high=duration_s,
+            above=0.0,
+            high_is=" (duration_s)",
+        ),
+    )
+
+
+def _rate(where: str, raw: Any, kind: str, key: str, duration_s: float) -> tuple[float, float]:
+    """(at_s, rate) of a leak or heat event: {at_s, <kind>: {<key>: rate}}."""
+    body = _mapping(where, raw, {"at_s", kind}, {"at_s", kind})
+    rate = _mapping(f"{where}.{kind}", body[kind], {key}, {key})[key]
+    return (
+        _at(where, body, duration_s),
+        _number(f"{where}.{kind}.{key}", rate, high=MAX_RATE_PER_MIN, above=0.0),
+    )
+
+
+def _signal(where: str, raw: Any, duration_s: float) -> TimedSignal:
+    body = _mapping(where, raw, {"at_s", "signal"}, {"at_s", "signal"})
+    signal = _choice(f"{where}.signal", body["signal"], SIGNALS, "signal")
+    return TimedSignal(_at(where, body, duration_s), signal)
+
+
+def _silence(where: str, raw: Any, duration_s: float) -> TimedSilence:
+    body = _mapping(where, raw, {"at_s", "link_silence_s"}, {"at_s", "link_silence_s"})
+    lasts_s = _number(
+        f"{where}.link_silence_s",
+        body["link_silence_s"],
+        high=duration_s,
+        above=0.0,
+        high_is=" (duration_s)",
+    )
+    return TimedSilence(_at(where, body, duration_s), lasts_s)
+
+
+# The key that says what an event is; push_n and twist_nm are the two forms of a TimedEvent.
+_EVENT_KINDS = ("push_n", "twist_nm", "attack", "fault", "leak", "heat", "signal", "link_silence_s")
+
+
+@dataclass
+class _Events:
+    pushes: list[TimedEvent] = field(default_factory=list)
+    attacks: list[TimedAttack] = field(default_factory=list)
+    faults: list[TimedFault] = field(default_factory=list)
+    leaks: list[TimedLeak] = field(default_factory=list)
+    heats: list[TimedHeat] = field(default_factory=list)
+    signals: list[TimedSignal] = field(default_factory=list)
+    silences: list[TimedSilence] = field(default_factory=list)
+
+
+def _events(where: str, raw: Any, duration_s: float) -> _Events:
+    if not isinstance(raw, list):
+        raise _fail(where, "expected a list")
+    found = _Events()
+    for i, event in enumerate(raw):
+        at = f"{where}[{i}]"
+        kinds = [k for k in _EVENT_KINDS if isinstance(event, Mapping) and k in event]
+        if len(kinds) != 1:
+            raise _fail(at, f"give exactly one of {', '.join(_EVENT_KINDS)}; got {_shown(event)}")
+        match kinds[0]:
+            case "push_n" | "twist_nm":
+                found.pushes.append(_push(at, event, duration_s))
+            case "attack":
+                found.attacks.append(_attack(at, event, duration_s))
+            case "fault":
+                found.faults.append(_fault(at, event, duration_s))
+            case "leak":
+                found.leaks.append(
+                    TimedLeak(*_rate(at, event, "leak", "rh_pct_per_min", duration_s))
+                )
+            case "heat":
+                found.heats.append(TimedHeat(*_rate(at, event, "heat", "c_per_min", duration_s)))
+            case "signal":
+                found.signals.append(_signal(at, event, duration_s))
+            case _:
+                found.silences.append(_silence(at, event, duration_s))
+    return found
 
 
 def _link(where: str, raw: Any) -> LinkParams:
     body = _mapping(where, raw, {"loss", "corrupt", "range_m", "retries"})
-    loss = _number(f"{where}.loss", body.get("loss", 0.0), 0.0)
-    corrupt = _number(f"{where}.corrupt", body.get("corrupt", 0.0), 0.0)
-    for name, value in (("loss", loss), ("corrupt", corrupt)):
-        if value > 1.0:
-            raise _fail(f"{where}.{name}", f"a probability is at most 1, got {value!r}")
+    loss = _number(f"{where}.loss", body.get("loss", 0.0), 0.0, 1.0)
+    corrupt = _number(f"{where}.corrupt", body.get("corrupt", 0.0), 0.0, 1.0)
     range_m = body.get("range_m")
-    retries = body.get("retries", LinkParams.retries)
-    if isinstance(retries, bool) or not isinstance(retries, int) or retries < 0:
-        raise _fail(f"{where}.retries", f"expected a whole number >= 0, got {retries!r}")
     return LinkParams(
         loss,
         corrupt,
         None if range_m is None else _number(f"{where}.range_m", range_m, 0.0),
-        retries,
+        _whole(f"{where}.retries", body.get("retries", LinkParams.retries), 0, MAX_RETRIES),
     )
 
 
-def _event(where: str, raw: Any) -> TimedEvent:
-    body = _mapping(
-        where, raw, {"at_s", "duration_s", "push_n", "twist_nm"}, {"at_s", "duration_s"}
-    )
-    if ("push_n" in body) == ("twist_nm" in body):
+def _name(where: str, value: Any) -> str:
+    if not isinstance(value, str) or _NAME.fullmatch(value) is None:
         raise _fail(
-            where, "give exactly one of push_n (world force, N) or twist_nm (yaw torque, N m)"
+            where,
+            f"expected a plain file name (letters, digits, - _ . ; not starting with a dot; "
+            f"at most 64 characters), got {_shown(value)}",
         )
-    at_s = _number(f"{where}.at_s", body["at_s"], 0.0)
-    duration_s = _number(f"{where}.duration_s", body["duration_s"], 0.0)
-    if "push_n" in body:
-        return TimedEvent(at_s, duration_s, force_n=_vector(f"{where}.push_n", body["push_n"]))
-    twist = _number(f"{where}.twist_nm", body["twist_nm"])
-    return TimedEvent(at_s, duration_s, torque_nm=(0.0, 0.0, twist))
+    return value
+
+
+def _config(source: str, overrides: Any, config_path: str | os.PathLike[str]) -> Config:
+    """The firmware config the scenario runs with: config_path with overrides merged in."""
+    if not isinstance(overrides, Mapping):
+        raise _fail(f"{source}: config", f"expected a mapping, got {_shown(overrides)}")
+    cfg = load_config(config_path)  # a broken --config is its own error, not the scenario's
+    if not overrides:
+        return cfg
+    try:
+        return load_config(config_path, overrides, overrides_source=source)
+    except ConfigError as err:
+        raise ScenarioError(str(err)) from None
 
 
 _TOP_KEYS = {
@@ -272,55 +544,73 @@ _TOP_KEYS = {
     "start",
     "plant",
     "link",
+    "config",
     "commands",
     "events",
     "score_from_s",
 }
 
 
-def parse_scenario(data: Any, source: str) -> Scenario:
-    """Validate a scenario mapping; every error names `source` and the key path."""
+def parse_scenario(
+    data: Any, source: str, config_path: str | os.PathLike[str] = SHIPPED_CONFIG
+) -> Scenario:
+    """Validate a scenario mapping; every error names `source` and the key path.
+
+    Commands are checked against the limits of config_path with the scenario's ``config:``
+    merged in; a broken config_path raises ConfigError.
+    """
     body = _mapping(f"{source}:", data, _TOP_KEYS, {"name", "duration_s", "commands"})
+    name = _name(f"{source}: name", body["name"])
+    duration_s = _number(f"{source}: duration_s", body["duration_s"], 1.0, MAX_DURATION_S)
     start = _mapping(f"{source}: start", body.get("start", {}), {"depth_m", "heading_deg"})
+    plant_overrides = _optional(body, "plant", {})
+    if not isinstance(plant_overrides, Mapping):
+        raise _fail(f"{source}: plant", f"expected a mapping, got {_shown(plant_overrides)}")
     try:
-        plant = PlantParams.with_overrides(body.get("plant") or {})
+        plant = PlantParams.with_overrides(plant_overrides)
     except ValueError as err:
         raise _fail(source, str(err)) from err
-    seed = body.get("seed", 1)
-    if isinstance(seed, bool) or not isinstance(seed, int):
-        raise _fail(f"{source}: seed", f"expected an integer, got {seed!r}")
+    overrides = _optional(body, "config", {})
+    limits = command_limits(_config(source, overrides, config_path))
     commands = body["commands"]
     if not isinstance(commands, list):
         raise _fail(f"{source}: commands", "expected a list")
-    events = body.get("events") or []
-    if not isinstance(events, list):
-        raise _fail(f"{source}: events", "expected a list")
+    events = _events(f"{source}: events", _optional(body, "events", []), duration_s)
     return Scenario(
-        name=str(body["name"]),
-        duration_s=_number(f"{source}: duration_s", body["duration_s"], 1.0),
-        seed=seed,
-        start_depth_m=_number(f"{source}: start.depth_m", start.get("depth_m", 1.0), -0.5),
+        name=name,
+        duration_s=duration_s,
+        seed=_whole(f"{source}: seed", body.get("seed", 1), 0, SEED_MAX),
+        start_depth_m=_number(
+            f"{source}: start.depth_m", start.get("depth_m", 1.0), -0.5, MAX_START_DEPTH_M
+        ),
         start_heading_deg=_number(f"{source}: start.heading_deg", start.get("heading_deg", 0.0)),
         plant=plant,
         commands=tuple(
             sorted(
-                (_command(f"{source}: commands[{i}]", c) for i, c in enumerate(commands)),
+                (
+                    _command(f"{source}: commands[{i}]", c, duration_s, limits)
+                    for i, c in enumerate(commands)
+                ),
                 key=lambda c: c.at_s,
             )
         ),
-        events=tuple(
-            _event(f"{source}: events[{i}]", e)
-            for i, e in enumerate(events)
-            if not (isinstance(e, Mapping) and "attack" in e)
-        ),
-        attacks=tuple(
-            _attack(f"{source}: events[{i}]", e)
-            for i, e in enumerate(events)
-            if isinstance(e, Mapping) and "attack" in e
-        ),
-        link=_link(f"{source}: link", body.get("link") or {}),
+        events=tuple(events.pushes),
+        attacks=tuple(events.attacks),
+        faults=tuple(events.faults),
+        leaks=tuple(events.leaks),
+        heats=tuple(events.heats),
+        signals=tuple(events.signals),
+        silences=tuple(events.silences),
+        config_overrides=dict(overrides),
+        link=_link(f"{source}: link", _optional(body, "link", {})),
         zeroed_on_deck=_flag(f"{source}: zeroed_on_deck", body.get("zeroed_on_deck", True)),
-        score_from_s=_number(f"{source}: score_from_s", body.get("score_from_s", 0.0), 0.0),
+        score_from_s=_number(
+            f"{source}: score_from_s",
+            body.get("score_from_s", 0.0),
+            0.0,
+            duration_s,
+            high_is=" (duration_s)",
+        ),
     )
 
 
@@ -332,26 +622,27 @@ def shipped_scenarios() -> list[str]:
     )
 
 
-def load_scenario(name_or_path: str) -> Scenario:
-    """A shipped scenario by name (e.g. 'square') or a YAML file by path."""
+def load_scenario(
+    name_or_path: str, config_path: str | os.PathLike[str] = SHIPPED_CONFIG
+) -> Scenario:
+    """A shipped scenario by name (e.g. 'square') or a YAML file by path, checked against the
+    firmware config at config_path (see parse_scenario)."""
     path = Path(name_or_path)
     if not path.exists() and path.suffix == "":
-        candidate = resources.files("hw_sim") / "scenarios" / f"{name_or_path}.yaml"
-        if not candidate.is_file():
+        shipped = shipped_scenarios()
+        if name_or_path not in shipped:
             raise ScenarioError(
-                f"{name_or_path}: no such file or shipped scenario; "
-                f"shipped: {', '.join(shipped_scenarios())}"
+                f"{name_or_path}: no such file or shipped scenario; shipped: {', '.join(shipped)}"
             )
-        text, source = candidate.read_text(), f"{name_or_path}.yaml"
+        resource = resources.files("hw_sim") / "scenarios" / f"{name_or_path}.yaml"
+        raw, source = resource.read_bytes(), f"{name_or_path}.yaml"
     else:
         try:
-            text, source = path.read_text(), str(path)
+            raw, source = path.read_bytes(), str(path)
         except OSError as err:
-            raise ScenarioError(f"{path}: cannot read: {err.strerror}") from err
+            raise ScenarioError(f"{path}: cannot read: {err.strerror or err}") from err
     try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as err:
-        mark = getattr(err, "problem_mark", None)
-        where = f" line {mark.line + 1} column {mark.column + 1}" if mark else ""
-        raise ScenarioError(f"{source}:{where} YAML syntax error") from err
-    return parse_scenario(data, source)
+        data = load_yaml(raw, source)
+    except ConfigError as err:
+        raise ScenarioError(str(err)) from None
+    return parse_scenario(data, source, config_path)

@@ -1,7 +1,8 @@
 """The scenario summary: figures computed from the per-tick records of one simulated run.
 
 Errors are measured from the TRUE state (the plant) against the firmware's active setpoint, in
-ticks where a setpoint is active, from score_from_s on, skipping each command's settle_s window.
+ticks where a setpoint is active and no failsafe has the helm, from score_from_s on, skipping each
+command's settle_s window.
 Each figure is a small function of the records, so a new issue adds a figure without touching the
 others.
 """
@@ -9,7 +10,7 @@ others.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -20,6 +21,7 @@ from zodiaq_fw.link.commands import AccelCommand, DepthCommand, HeadingCommand, 
 
 DEPTH_TOLERANCE_M = 0.02
 HEADING_TOLERANCE_DEG = 3.0
+SURFACED_DEPTH_M = 0.15  # true depth at or above this counts as surfaced
 
 
 @dataclass
@@ -33,6 +35,7 @@ class Records:
     true_y_m: np.ndarray
     true_depth_m: np.ndarray
     true_heading_deg: np.ndarray
+    failsafes: np.ndarray  # bitmask of latched failsafes (telemetry column of the same name)
     max_decoded_throttle: np.ndarray  # max |throttle| over the 12 motors, read from SimPCA9685
 
 
@@ -45,6 +48,7 @@ def _scored(rec: Records, scn: Scenario) -> np.ndarray:
         (rec.t_s >= scn.score_from_s)
         & np.isfinite(rec.depth_sp_m)
         & np.isfinite(rec.heading_sp_deg)
+        & (rec.failsafes == 0)
     )
     for c in scn.commands:
         mask &= ~((rec.t_s >= c.at_s) & (rec.t_s < c.at_s + c.settle_s))
@@ -166,13 +170,22 @@ def _recoveries(rec: Records, scn: Scenario) -> list[dict[str, Any]]:
     return out
 
 
+def _surfaced_at(rec: Records, failsafes: Sequence[Mapping[str, Any]]) -> float | None:
+    """First time the TRUE depth is <= SURFACED_DEPTH_M after a failsafe's SURFACE action."""
+    starts = [f["at_s"] for f in failsafes if f["action"] == "SURFACE"]
+    if not starts:
+        return None
+    up = np.nonzero((rec.t_s >= min(starts)) & (rec.true_depth_m <= SURFACED_DEPTH_M))[0]
+    return round(float(rec.t_s[up[0]]), 2) if up.size else None
+
+
 def summarize(
     rec: Records,
     scn: Scenario,
     seed: int,
     wall_s: float,
     i2c_bytes: int,
-    failsafes: Sequence[str],
+    failsafes: Sequence[Mapping[str, Any]],
     log_path: str,
 ) -> dict[str, Any]:
     """The summary object printed by zodiaq-sim (keys documented in the README)."""
@@ -210,6 +223,7 @@ def summarize(
         "steps": steps,
         "recoveries": _recoveries(rec, scn) if ticks else [],
         "i2c_bytes_per_tick": round(i2c_bytes / ticks, 1) if ticks else 0.0,
-        "failsafes": list(failsafes),
+        "failsafes": [dict(f) for f in failsafes],
+        "surfaced_at_s": _surfaced_at(rec, failsafes) if ticks else None,
         "log": log_path,
     }

@@ -5,12 +5,35 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+import tempfile
 from datetime import datetime
 from pathlib import Path
+from typing import NoReturn
 
 from zodiaq_fw.errors import AuthError, ConfigError, HardwareError
 
 DEFAULT_CONFIG = "/etc/zodiaq/zodiaq.yaml"
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse whose usage errors are one line and exit 2, like every other bad input."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def writable_dir_problem(path: Path) -> str | None:
+    """Why files cannot be written in directory path (created if missing), or None if they can.
+
+    A real write, not os.access: as root, permission bits say yes to everything.
+    """
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as err:
+        return err.strerror or str(err)
+    return None
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -20,15 +43,22 @@ def _run(args: argparse.Namespace) -> int:
     from zodiaq_fw.link.keyfile import load_key
     from zodiaq_fw.logs import run_log_dir
 
+    # Exit 2 for anything an operator must fix (systemd does not restart it: a loop would not
+    # help), 1 for what may come right by itself (a part enumerating late).
     try:
         cfg = load_config(args.config)
         load_key(cfg.link.key_file)  # refuse an unsafe key before touching any hardware
     except (ConfigError, AuthError) as err:
         print(f"zodiaq-fw: {err}", file=sys.stderr)
         return 2
+    log_base = Path(args.log_dir or cfg.logging.dir)
+    if (problem := writable_dir_problem(log_base)) is not None:
+        key = "--log-dir" if args.log_dir else f"{args.config}: logging.dir"
+        print(f"zodiaq-fw: {key}: cannot write run logs in {log_base}: {problem}", file=sys.stderr)
+        return 2
     try:
         platform = pi_platform(cfg)
-        run_dir = run_log_dir(Path(args.log_dir or cfg.logging.dir), datetime.now())
+        run_dir = run_log_dir(log_base, datetime.now())
     except (HardwareError, OSError) as err:
         print(f"zodiaq-fw: {err}", file=sys.stderr)
         return 1
@@ -59,9 +89,7 @@ _DELEGATED = {"plot": _plot, "surface": _surface}
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    parser = argparse.ArgumentParser(
-        prog="zodiaq-fw", description="ZodiAq onboard firmware and tools."
-    )
+    parser = OneLineParser(prog="zodiaq-fw", description="ZodiAq onboard firmware and tools.")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     run = sub.add_parser("run", help="run the daemon on the robot (systemd starts this)")

@@ -10,6 +10,8 @@ Numeric bounds on a tuple of numbers apply to each element. A field with a defau
 of the file; unknown keys are errors. Every problem raises ConfigError with one line:
 
     <file>: <key.path[3].sub>: <problem>: got <value!r>; allowed: <what>
+
+load_yaml is the project's one YAML reader (config files and hw_sim scenarios alike).
 """
 
 from __future__ import annotations
@@ -87,7 +89,8 @@ class RobotConfig:
         metadata=_meta(doc="translational added mass (isotropic)", unit="kg", min=0.0, max=100.0),
     )
     inertia_zz_kgm2: float = field(
-        default=0.17, metadata=_meta(doc="yaw inertia about the CM", unit="kg m^2", gt=0.0)
+        default=0.17,
+        metadata=_meta(doc="yaw inertia about the CM", unit="kg m^2", gt=0.0, max=10.0),
     )
     cm_offset_m: _VEC3 = field(
         default=(0.0, 0.0, -0.035),
@@ -136,18 +139,19 @@ class MotorsConfig:
 
     omega_max_radps: float = field(
         default=13.614,
-        metadata=_meta(doc="motor speed at throttle 1 (130 rpm)", unit="rad/s", gt=0.0),
+        metadata=_meta(doc="motor speed at throttle 1 (130 rpm)", unit="rad/s", gt=0.0, max=1000.0),
     )
     cap: float = field(
         default=0.8,
         metadata=_meta(doc="largest commanded |omega| / omega_max", unit="1", gt=0.0, max=1.0),
     )
     k_f_nspr: float = field(
-        default=3.313e-3, metadata=_meta(doc="thrust per motor speed", unit="N s/rad", gt=0.0)
+        default=3.313e-3,
+        metadata=_meta(doc="thrust per motor speed", unit="N s/rad", gt=0.0, max=1.0),
     )
     k_q_nmspr: float = field(
         default=3.231e-4,
-        metadata=_meta(doc="reaction torque per motor speed", unit="N m s/rad", gt=0.0),
+        metadata=_meta(doc="reaction torque per motor speed", unit="N m s/rad", gt=0.0, max=1.0),
     )
     thrust_curve: Literal["linear", "quadratic"] = field(
         default="quadratic",
@@ -359,7 +363,12 @@ class ControlConfig:
     heading: HeadingControlConfig = field(metadata=_meta(doc="heading loop"))
     sensor_timeout_s: float = field(
         default=1.0,
-        metadata=_meta(doc="a sample older than this is stale", unit="s", min=0.1, max=10.0),
+        metadata=_meta(
+            doc="a sample older than this is stale (> each sensor's and the tick's period)",
+            unit="s",
+            min=0.1,
+            max=10.0,
+        ),
     )
 
 
@@ -396,11 +405,24 @@ class LoggingConfig:
     flush_s: float = field(
         default=1.0, metadata=_meta(doc="longest time between flushes", unit="s", min=0.1, max=60.0)
     )
+    max_file_mb: float = field(
+        default=50.0,
+        metadata=_meta(doc="a log file is rotated at this size", unit="MB", min=1.0, max=4096.0),
+    )
+    min_free_mb: float = field(
+        default=200.0,
+        metadata=_meta(
+            doc="the oldest run logs are deleted to keep this much disk free",
+            unit="MB",
+            min=0.0,
+            max=100_000.0,
+        ),
+    )
 
 
 @dataclass(frozen=True, kw_only=True)
 class SafetyConfig:
-    """Failsafe limits."""
+    """Failsafe limits and timers."""
 
     max_depth_m: float = field(
         default=2.5,
@@ -408,14 +430,154 @@ class SafetyConfig:
             doc="surface when deeper (prototype tested to 2.5 m)", unit="m", min=0.1, max=100.0
         ),
     )
+    max_depth_margin_m: float = field(
+        default=0.2,
+        metadata=_meta(
+            doc="the max_depth failsafe fires deeper than max_depth_m + this (sensor noise, waves)",
+            unit="m",
+            min=0.0,
+            max=5.0,
+        ),
+    )
     max_hull_temp_c: float = field(
         default=60.0,
         metadata=_meta(doc="surface when the hull is hotter", unit="C", min=0.0, max=85.0),
+    )
+    over_temp_s: float = field(
+        default=10.0,
+        metadata=_meta(
+            doc="hull at or above max_hull_temp_c this long -> over_temperature",
+            unit="s",
+            min=0.0,
+            max=600.0,
+        ),
     )
     max_hull_rh_pct: float = field(
         default=85.0,
         metadata=_meta(
             doc="surface when the hull is more humid (leak)", unit="%RH", min=0.0, max=100.0
+        ),
+    )
+    leak_rh_rise_pct: float = field(
+        default=10.0,
+        metadata=_meta(
+            doc="hull humidity this far above its start-up baseline -> leak",
+            unit="%RH",
+            gt=0.0,
+            max=100.0,
+        ),
+    )
+    leak_rh_rate_pct_per_min: float = field(
+        default=1.0,
+        metadata=_meta(
+            doc="hull humidity rising at least this fast for leak_rh_rate_window_s -> leak",
+            unit="%RH/min",
+            gt=0.0,
+            max=100.0,
+        ),
+    )
+    leak_rh_rate_window_s: float = field(
+        default=120.0,
+        metadata=_meta(
+            doc="how long the humidity must keep rising at leak_rh_rate_pct_per_min",
+            unit="s",
+            min=10.0,
+            max=3600.0,
+        ),
+    )
+    link_loss_s: float = field(
+        default=600.0,
+        metadata=_meta(
+            doc="no new authenticated frame for this long -> link_loss",
+            unit="s",
+            min=10.0,
+            max=86_400.0,
+        ),
+    )
+    endurance_s: float = field(
+        default=3000.0,
+        metadata=_meta(
+            doc="this long after leaving IDLE -> endurance: surface (battery and heat budget)",
+            unit="s",
+            min=10.0,
+            max=86_400.0,
+        ),
+    )
+    endurance_hard_s: float = field(
+        default=3600.0,
+        metadata=_meta(
+            doc="this long after leaving IDLE -> motors off, surfaced or not (> endurance_s)",
+            unit="s",
+            min=10.0,
+            max=86_400.0,
+        ),
+    )
+    sensor_lost_s: float = field(
+        default=1.0,
+        metadata=_meta(
+            doc="no valid depth (IMU) sample for this long -> depth_sensor_lost (imu_lost)",
+            unit="s",
+            min=0.1,
+            max=10.0,
+        ),
+    )
+    loop_stall_s: float = field(
+        default=1.0,
+        metadata=_meta(
+            doc="no control tick for this long -> the watchdog thread stops the motors",
+            unit="s",
+            min=0.1,
+            max=10.0,
+        ),
+    )
+    surface_depth_m: float = field(
+        default=0.1,
+        metadata=_meta(
+            doc="SURFACE rises to this depth and holds it (< max_depth_m)",
+            unit="m",
+            min=0.0,
+            max=2.0,
+        ),
+    )
+    blind_ascent_throttle: float = field(
+        default=0.5,
+        metadata=_meta(
+            doc="throttle (of omega_max) of the upward-pushing motors when surfacing without "
+            "depth (<= motors.cap)",
+            unit="1",
+            gt=0.0,
+            max=1.0,
+        ),
+    )
+    blind_ascent_s: float = field(
+        default=120.0,
+        metadata=_meta(
+            doc="longest blind ascent before the motors stop", unit="s", min=1.0, max=1800.0
+        ),
+    )
+    max_accel_s: float = field(
+        default=120.0,
+        metadata=_meta(
+            doc="an accel command without a duration ends after this", unit="s", min=1.0, max=3600.0
+        ),
+    )
+    max_direct_s: float = field(
+        default=120.0,
+        metadata=_meta(
+            doc="DIRECT (motors command) throttles end after this unless renewed",
+            unit="s",
+            min=1.0,
+            max=3600.0,
+        ),
+    )
+    zero_max_age_s: float = field(
+        default=21_600.0,
+        metadata=_meta(
+            doc="a depth zero older than this fails the pre-arm check (weather moves the air "
+            "pressure)",
+            unit="s",
+            min=60.0,
+            max=604_800.0,
         ),
     )
 
@@ -451,6 +613,7 @@ class _Invalid(Exception):
         got: object,
         allowed: str,
         meta: Mapping[str, Any] | None = None,
+        other: _Path | None = None,
     ) -> None:
         super().__init__(problem)
         self.path = path
@@ -458,10 +621,11 @@ class _Invalid(Exception):
         self.got = got
         self.allowed = allowed
         self.meta = meta or {}
+        self.other = other  # the second key of a cross-field check: either may be the wrong one
 
-    def line(self, source: str) -> str:
+    def line(self, source: str, prefix: str = "") -> str:
         text = (
-            f"{source}: {_format_path(self.path)}: {self.problem}: "
+            f"{source}: {prefix}{_format_path(self.path)}: {self.problem}: "
             f"got {_show(self.got, self.meta)}; allowed: {self.allowed}"
         )
         # Values and odd keys are shown with repr; this also guards the schema-made parts.
@@ -809,14 +973,94 @@ def _check_link(link: LinkConfig) -> None:
         )
 
 
+def _check_longer_than_period(
+    path: _Path, value_s: float, rate_path: _Path, rate_hz: float, why: str
+) -> None:
+    period_s = 1.0 / rate_hz
+    if not value_s > period_s:
+        raise _Invalid(
+            path,
+            f"not longer than the period of {_format_path(rate_path)}",
+            value_s,
+            f"more than 1 / {_format_path(rate_path)} = {period_s:g} s ({why})",
+            other=rate_path,
+        )
+
+
+def _check_timing(cfg: Config) -> None:
+    """Timeouts shorter than the thing they time out would fire on every sample or tick."""
+    sensors = (
+        (("sensors", "depth", "rate_hz"), cfg.sensors.depth.rate_hz),
+        (("sensors", "imu", "rate_hz"), cfg.sensors.imu.rate_hz),
+    )
+    tick = (("control", "rate_hz"), cfg.control.rate_hz)
+    timeout = ("control", "sensor_timeout_s")
+    for rate_path, rate_hz in (*sensors, tick):
+        _check_longer_than_period(
+            timeout,
+            cfg.control.sensor_timeout_s,
+            rate_path,
+            rate_hz,
+            "else every sample is stale and every command is NAKed BUSY",
+        )
+    for rate_path, rate_hz in sensors:
+        _check_longer_than_period(
+            ("safety", "sensor_lost_s"),
+            cfg.safety.sensor_lost_s,
+            rate_path,
+            rate_hz,
+            "else the sensor-lost failsafes fire between two good samples",
+        )
+    _check_longer_than_period(
+        ("safety", "loop_stall_s"),
+        cfg.safety.loop_stall_s,
+        *tick,
+        "else the watchdog stops the motors between two ticks",
+    )
+
+
+def _check_safety(cfg: Config) -> None:
+    safety = cfg.safety
+    if not safety.endurance_hard_s > safety.endurance_s:
+        raise _Invalid(
+            ("safety", "endurance_hard_s"),
+            "not longer than safety.endurance_s",
+            safety.endurance_hard_s,
+            f"more than safety.endurance_s = {safety.endurance_s:g} s "
+            "(the robot surfaces first, then stops)",
+            other=("safety", "endurance_s"),
+        )
+    if safety.blind_ascent_throttle > cfg.motors.cap:
+        raise _Invalid(
+            ("safety", "blind_ascent_throttle"),
+            "above motors.cap",
+            safety.blind_ascent_throttle,
+            f"at most motors.cap = {cfg.motors.cap:g}",
+            other=("motors", "cap"),
+        )
+    if not safety.surface_depth_m < safety.max_depth_m:
+        raise _Invalid(
+            ("safety", "surface_depth_m"),
+            "not shallower than safety.max_depth_m",
+            safety.surface_depth_m,
+            f"less than safety.max_depth_m = {safety.max_depth_m:g} m",
+            other=("safety", "max_depth_m"),
+        )
+
+
 def _check_config(cfg: Config) -> None:
     _check_motors(cfg.motors)
     _check_link(cfg.link)
+    _check_timing(cfg)
+    _check_safety(cfg)
 
 
 # ------------------------------------------------------------------------------------------ YAML
 class _StrictLoader(yaml.SafeLoader):
-    """SafeLoader that refuses duplicate keys (PyYAML keeps the last one silently)."""
+    """SafeLoader that refuses duplicate keys (PyYAML keeps the last one silently).
+
+    Shared by every YAML file the project reads (config, scenarios): see load_yaml.
+    """
 
     def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
         seen: set[Any] = set()
@@ -862,6 +1106,56 @@ def _yaml_error_line(err: yaml.YAMLError, source: str) -> str:
     return " ".join(text.split())
 
 
+def load_yaml(raw: bytes, source: str) -> Any:
+    """Plain data from the UTF-8 YAML text raw, read by the strict loader; one-line ConfigError.
+
+    The rules every YAML file of the project is read by: duplicate keys refused, 1e-3 a float,
+    and nesting too deep for the parser (it recurses) refused rather than a RecursionError.
+    """
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise ConfigError(f"{source}: not UTF-8 text: byte {err.start}") from err
+    try:
+        return yaml.load(text, Loader=_StrictLoader)
+    except yaml.YAMLError as err:
+        raise ConfigError(_yaml_error_line(err, source)) from err
+    except RecursionError:
+        # Not chained: its traceback is the parser's recursion, thousands of frames deep.
+        raise ConfigError(
+            f"{source}: invalid YAML: lists or mappings nested too deeply to read"
+        ) from None
+
+
+def deep_merge(base: Mapping[Any, Any], over: Mapping[Any, Any]) -> dict[Any, Any]:
+    """base with over laid on it: mappings merge key by key, any other value of over replaces.
+
+    Lists are replaced whole (motors.wiring is all 12 motors or none). Neither input changes.
+    """
+    merged = dict(base)
+    for key, value in over.items():
+        old = merged.get(key)
+        if isinstance(old, Mapping) and isinstance(value, Mapping):
+            merged[key] = deep_merge(old, value)
+        else:
+            merged[key] = value
+    return merged
+
+
+def _set_by(path: _Path, overrides: Mapping[Any, Any]) -> bool:
+    """Whether the value at path came from overrides (it or a mapping above it is in there)."""
+    node: object = overrides
+    for part in path:
+        if not isinstance(node, Mapping):
+            return True  # a list or scalar the overrides put in whole
+        # Unknown keys appear in paths as _key_text(key).
+        hits = [value for key, value in node.items() if key == part or _key_text(key) == part]
+        if not hits:
+            return False
+        node = hits[0]
+    return bool(path)
+
+
 # ------------------------------------------------------------------------------------ public API
 def parse_dataclass(cls: type[T], data: object, source: str = "<config>") -> T:
     """Any schema dataclass from plain data (no cross-field checks); ConfigError on a problem."""
@@ -871,37 +1165,53 @@ def parse_dataclass(cls: type[T], data: object, source: str = "<config>") -> T:
         raise ConfigError(err.line(source)) from None
 
 
-def parse_config(data: object, source: str = "<config>") -> Config:
-    """Config from plain data (e.g. YAML already loaded); source names the file in messages."""
-    try:
-        if not isinstance(data, Mapping):
-            raise _Invalid((), "not a mapping", data, _describe(Config, {}, "config"))
-        # The version says how to read the rest, so it is checked before any other key.
-        version = data.get("config_version", _NOTHING)
-        if version is _NOTHING or type(version) is not int or version != CONFIG_VERSION:
-            problem = "missing required key" if version is _NOTHING else "unsupported version"
-            raise _Invalid(("config_version",), problem, version, str(CONFIG_VERSION))
-        cfg = _parse_mapping(data, Config, ())
-        _check_config(cfg)
-    except _Invalid as err:
-        raise ConfigError(err.line(source)) from None
+def _parse_checked(data: object) -> Config:
+    if not isinstance(data, Mapping):
+        raise _Invalid((), "not a mapping", data, _describe(Config, {}, "config"))
+    # The version says how to read the rest, so it is checked before any other key.
+    version = data.get("config_version", _NOTHING)
+    if version is _NOTHING or type(version) is not int or version != CONFIG_VERSION:
+        problem = "missing required key" if version is _NOTHING else "unsupported version"
+        raise _Invalid(("config_version",), problem, version, str(CONFIG_VERSION))
+    cfg = _parse_mapping(data, Config, ())
+    _check_config(cfg)
     return cfg
 
 
-def load_config(path: str | os.PathLike[str]) -> Config:
-    """Read, parse and check a YAML configuration file; every problem is a one-line ConfigError."""
+def parse_config(data: object, source: str = "<config>") -> Config:
+    """Config from plain data (e.g. YAML already loaded); source names the file in messages."""
+    try:
+        return _parse_checked(data)
+    except _Invalid as err:
+        raise ConfigError(err.line(source)) from None
+
+
+def load_config(
+    path: str | os.PathLike[str],
+    overrides: Mapping[str, Any] | None = None,
+    *,
+    overrides_source: str = "scenario",
+) -> Config:
+    """Read, parse and check a YAML configuration file; every problem is a one-line ConfigError.
+
+    overrides (e.g. a scenario's ``config:``) are deep-merged over the file before validation.
+    A problem with a key they set is reported as ``<overrides_source>: config.<key.path>: ...``,
+    any other as ``<path>: <key.path>: ...``.
+    """
     source = os.fspath(path)
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        raw = Path(path).read_bytes()
     except OSError as err:
         raise ConfigError(f"{source}: cannot read file: {err.strerror or err}") from err
-    except UnicodeDecodeError as err:
-        raise ConfigError(f"{source}: not UTF-8 text: byte {err.start}") from err
+    data = load_yaml(raw, source)
+    if not overrides or not isinstance(data, Mapping):
+        return parse_config(data, source)
     try:
-        data = yaml.load(text, Loader=_StrictLoader)
-    except yaml.YAMLError as err:
-        raise ConfigError(_yaml_error_line(err, source)) from err
-    return parse_config(data, source)
+        return _parse_checked(deep_merge(data, overrides))
+    except _Invalid as err:
+        if any(p is not None and _set_by(p, overrides) for p in (err.path, err.other)):
+            raise ConfigError(err.line(overrides_source, prefix="config.")) from None
+        raise ConfigError(err.line(source)) from None
 
 
 def check_config_main(path: str | os.PathLike[str]) -> int:

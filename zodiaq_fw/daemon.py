@@ -1,8 +1,10 @@
-"""The daemon: asyncio composition of sensor tasks, the control tick, commands and logs.
+"""The daemon: asyncio composition of sensor tasks, the control tick, health checks, commands, logs.
 
-Each sensor has its own task and rate and leaves its latest sample with a timestamp; the control
-tick (default 20 Hz) fuses what is fresh, runs the pilot and writes the motors. A failed read is a
-stale sample, not a crash. Every exit path stops the motors first, then flushes the logs.
+Each sensor has its own task and rate; its samples go to the Estimator (control/estimation.py),
+which rejects implausible ones. The control tick (default 20 Hz) builds the safety snapshot, lets
+the helm decide (failsafes first), runs the pilot and writes the motors. A failed read is a
+missing sample, not a crash; a part that keeps failing is set up again. Every exit path stops
+the motors first, then flushes the logs.
 """
 
 from __future__ import annotations
@@ -10,11 +12,9 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
-import os
 import signal
-from collections import deque
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from collections.abc import Awaitable, Callable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -22,19 +22,23 @@ import numpy as np
 
 from zodiaq_fw.command_link import CommandLink
 from zodiaq_fw.config import Config, config_to_dict
-from zodiaq_fw.control.attitude import tilt_compensated_heading_deg, tilt_from_accel
 from zodiaq_fw.control.controllers import CascadeGains
-from zodiaq_fw.control.depth_zero import choose_zero
-from zodiaq_fw.control.estimation import DepthFilter, HeadingFilter, yaw_rate_from_gyro
+from zodiaq_fw.control.depth_zero import DepthZero, choose_zero
+from zodiaq_fw.control.estimation import Estimate, Estimator, EstimatorParams
 from zodiaq_fw.control.helm import Helm
-from zodiaq_fw.control.modes import Mode
-from zodiaq_fw.control.pilot import Estimate, Pilot, PilotOutput, PilotParams
-from zodiaq_fw.drivers.bno055 import ImuReading
+from zodiaq_fw.control.modes import Mode, Setpoints
+from zodiaq_fw.control.pilot import Pilot, PilotOutput, PilotParams
+from zodiaq_fw.control.safety import (
+    UNCLEAN_RESTART_DEPTH_M,
+    Action,
+    FailsafeKind,
+    Firing,
+    Snapshot,
+)
 from zodiaq_fw.drivers.nanomodem import Nanomodem
 from zodiaq_fw.errors import AuthError, DeviceNotFoundError, HardwareError, LinkError
 from zodiaq_fw.geometry import PairMixingModel, face_normals_rule
 from zodiaq_fw.hal import (
-    DepthSample,
     DepthSensor,
     EnvSensor,
     ImuSensor,
@@ -42,16 +46,14 @@ from zodiaq_fw.hal import (
     Platform,
     read_saved_zero,
     save_zero,
+    write_atomically,
 )
-from zodiaq_fw.link.commands import (
-    Command,
-    CommandLimits,
-    NakReason,
-)
+from zodiaq_fw.link.commands import Command, CommandLimits, NakReason
 from zodiaq_fw.link.frames import Status
 from zodiaq_fw.link.keyfile import SequenceStore, load_key
-from zodiaq_fw.logs import EventLog, TelemetryLog
+from zodiaq_fw.logs import EventLog, TelemetryLog, prune_old_runs
 from zodiaq_fw.notify import SystemdNotifier
+from zodiaq_fw.watchdog import LoopWatchdog
 
 log = logging.getLogger(__name__)
 
@@ -60,6 +62,30 @@ TickObserver = Callable[[Mapping[str, Any]], None]
 # Largest planar acceleration an operator may ask for (m/s^2): far beyond what 12 flagella give,
 # so only nonsense is refused.
 MAX_PLANAR_ACCEL_MPS2 = 0.1
+# Every motor HAT's set-up is read back this often, and the IMU's mode register (s).
+HEALTH_CHECK_S = 1.0
+# A part that fails this many reads (or gives this many implausible samples) in a row is set up
+# again before the next read.
+RECOVER_AFTER = 2
+# A HAT that fails this many health checks in a row (>= HEALTH_CHECK_S apart) is lost.
+HAT_LOST_AFTER = 2
+# Hull temperature and humidity older than this are not used by the safety rules (s).
+ENV_MAX_AGE_S = 10.0
+# The file in the state directory that says a dive is in progress (removed on a clean stop).
+DIVE_MARKER = "dive_in_progress"
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
+HAT_PARTS = ("hat0", "hat1", "hat2")
+MIB = 1 << 20
+HEALTH_CODES = {"ok": 0, "degraded": 1, "lost": 2}
+
+
+def command_limits(cfg: Config) -> CommandLimits:
+    """What the robot accepts from the operator (the scenario loader checks against it too)."""
+    return CommandLimits(
+        max_depth_m=cfg.safety.max_depth_m,
+        cap=cfg.motors.cap,
+        max_accel_mps2=MAX_PLANAR_ACCEL_MPS2,
+    )
 
 
 def pilot_params(cfg: Config) -> PilotParams:
@@ -93,24 +119,32 @@ def pilot_params(cfg: Config) -> PilotParams:
             inertia=cfg.robot.inertia_zz_kgm2,
             integral_limit=h.integral_limit_nm,
         ),
+        blind_throttle=cfg.safety.blind_ascent_throttle,
+    )
+
+
+def estimator_params(cfg: Config) -> EstimatorParams:
+    imu = cfg.sensors.imu
+    return EstimatorParams(
+        accel_noise_mps2=cfg.control.depth.accel_noise_mps2,
+        bias_walk_mps2=cfg.control.depth.bias_walk_mps2,
+        depth_noise_m=cfg.sensors.depth.noise_m,
+        mag_gain=cfg.control.heading.mag_gain,
+        water_pa_per_m=cfg.fluid.density_kgm3 * cfg.fluid.gravity_mps2,
+        max_depth_m=cfg.safety.max_depth_m,
+        fresh_s=cfg.control.sensor_timeout_s,
+        heading_source=imu.heading_source,
+        declination_deg=imu.declination_deg,
+        hard_iron_ut=imu.mag_hard_iron_ut,
+        zero_samples=cfg.sensors.depth.zero_samples,
     )
 
 
 @dataclass
-class _Latest:
-    """A sensor's newest sample, when it arrived (loop time, s), and those not yet fused."""
-
-    value: Any = None
-    t_s: float = -math.inf
-    pending: list[Any] = field(default_factory=list)
-
-    def put(self, value: Any, t_s: float) -> None:
-        self.value, self.t_s = value, t_s
-        self.pending.append(value)
-
-    def take_new(self) -> list[Any]:
-        new, self.pending = self.pending, []
-        return new
+class _EnvSample:
+    temp_c: float
+    rh_pct: float
+    t_s: float
 
 
 class Daemon:
@@ -121,39 +155,37 @@ class Daemon:
         self.platform = platform
         self.run_dir = run_dir
         self.tick_observers: list[TickObserver] = []
-        limits = CommandLimits(
-            max_depth_m=cfg.safety.max_depth_m,
-            cap=cfg.motors.cap,
-            max_accel_mps2=MAX_PLANAR_ACCEL_MPS2,
-        )
-        self.helm = Helm(limits, zero_depth=self._zero_depth_here)
+        self.helm = Helm(command_limits(cfg), cfg.safety, zero_depth=self._zero_depth_here)
         self.link: CommandLink | None = None
         self.pilot = Pilot(pilot_params(cfg))
-        self.depth_filter = DepthFilter(
-            accel_noise_mps2=cfg.control.depth.accel_noise_mps2,
-            bias_walk_mps2=cfg.control.depth.bias_walk_mps2,
-            depth_noise_m=cfg.sensors.depth.noise_m,
-        )
-        self.heading_filter = HeadingFilter(mag_gain=cfg.control.heading.mag_gain)
+        self.estimator = Estimator(estimator_params(cfg))
         self.depth_sensor = DepthSensor(cfg, platform)
         self.imu = ImuSensor(cfg, platform)
         self.env = EnvSensor(cfg, platform)
         self.motors = MotorOutput(cfg, platform)
-        self._depth = _Latest()
-        self._imu = _Latest()
-        self._env = _Latest()
-        self._surface_pressures: deque[float] = deque(maxlen=cfg.sensors.depth.zero_samples)
+        self.watchdog = LoopWatchdog(self.motors.stop_now, cfg.safety.loop_stall_s)
+        self.state_dir = Path(cfg.sensors.depth.zero_file).parent
+        self.zero: DepthZero | None = None
+        self._env: _EnvSample | None = None
+        self._env_new = False
         self._est: Estimate | None = None
-        self._hard_iron_ut = np.array(cfg.sensors.imu.mag_hard_iron_ut)
-        self._roll_rad = 0.0
-        self._pitch_rad = 0.0
         self._last_out: PilotOutput | None = None
+        self._ready_s: float | None = None
         self.ready = asyncio.Event()  # set once depth and heading estimates exist
-        self.failsafe_log: list[str] = []  # failsafes triggered (the rules come with safety.py)
+        self.failsafe_log: list[dict[str, Any]] = []  # {at_s (loop time), kind, action, cause}
         self.exit_reason = ""  # why run() returned non-zero, one line
         self._stop = asyncio.Event()
         self._stop_reason = ""
+        self._killed = False
         self._faults: set[str] = set()  # parts with an unresolved fault (reported once)
+        self._hat_failures = dict.fromkeys(HAT_PARTS, 0)
+        self._hats_lost: set[int] = set()
+        self._modem_up: bool | None = None
+        self._loop_stalled = False
+        self._unclean_start = False
+        self._dive_marked = False
+        self._next_mode_check_s = -math.inf
+        self._background: set[asyncio.Task[None]] = set()
         self._notify = SystemdNotifier()
         self.events: EventLog | None = None
         self.telemetry: TelemetryLog | None = None
@@ -163,25 +195,39 @@ class Daemon:
         self._stop_reason = reason
         self._stop.set()
 
+    def kill(self) -> None:
+        """The simulator's SIGKILL: stop at once, leaving motors, marker and buffers as they are."""
+        self._killed = True
+        self.request_stop("killed")
+
     async def run(self, install_signal_handlers: bool = False) -> int:
         """Run until stopped; returns the process exit code."""
         loop = asyncio.get_running_loop()
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        self.events = EventLog(self.run_dir / "events.jsonl")
+        logs = self.cfg.logging
+        self._prune_logs()
+        self.events = EventLog(
+            self.run_dir / "events.jsonl",
+            max_file_bytes=int(logs.max_file_mb * MIB),
+            on_rotate=self._log_rotated,
+        )
         self.telemetry = TelemetryLog(
             self.run_dir / "telemetry.csv",
             extra_columns=self.platform.truth_columns,
-            flush_s=self.cfg.logging.flush_s,
+            flush_s=logs.flush_s,
+            max_file_bytes=int(logs.max_file_mb * MIB),
+            on_rotate=self._log_rotated,
         )
         if install_signal_handlers:
-            for sig in (signal.SIGINT, signal.SIGTERM):
+            for sig in STOP_SIGNALS:
                 loop.add_signal_handler(sig, self.request_stop, sig.name)
         tasks: list[asyncio.Task[None]] = []
         code = 0
         try:
             # Motors first: known stopped before anything else can fail (a previous run may have
-            # been killed with them turning).
-            await self.motors.start()
+            # been killed with them turning); a missing HAT does not keep the others turning.
+            await self._start_motors()
+            self._unclean_start = (self.state_dir / DIVE_MARKER).exists()
             self.link = self._build_link()
             await self._start_sensors()
             self._event(
@@ -189,20 +235,19 @@ class Daemon:
             )
             if self.link is not None:
                 tasks.append(asyncio.create_task(self.link.run()))
+            depth_hz = self.cfg.sensors.depth.rate_hz
             tasks += [
+                asyncio.create_task(self._sensor_task("ms5837", self._read_depth, depth_hz)),
                 asyncio.create_task(
-                    self._sensor_task(
-                        "depth", self._read_depth, self.cfg.sensors.depth.rate_hz, self._depth
-                    )
+                    self._sensor_task("bno055", self._read_imu, self.cfg.sensors.imu.rate_hz)
                 ),
                 asyncio.create_task(
-                    self._sensor_task("imu", self.imu.read, self.cfg.sensors.imu.rate_hz, self._imu)
+                    self._sensor_task("sht31", self._read_env, self.cfg.sensors.env.rate_hz)
                 ),
-                asyncio.create_task(
-                    self._sensor_task("env", self.env.read, self.cfg.sensors.env.rate_hz, self._env)
-                ),
+                asyncio.create_task(self._health_task()),
                 asyncio.create_task(self._control_task()),
             ]
+            self.watchdog.start()
             stop_wait = asyncio.create_task(self._stop.wait())
             done, _ = await asyncio.wait([*tasks, stop_wait], return_when=asyncio.FIRST_COMPLETED)
             stop_wait.cancel()
@@ -223,19 +268,49 @@ class Daemon:
             self._event("crash", self.exit_reason, level="error")
             code = 1
         finally:
-            # No task may write the motors after they are stopped: cancel and await all first.
-            for task in tasks:
-                task.cancel()
-            await asyncio.gather(*tasks, return_exceptions=True)
-            await self._stop_motors()
-            self._notify.send("STOPPING=1")
-            self._event("stop", f"daemon stopped ({self._stop_reason or 'exit'})")
-            self.telemetry.close()
-            self.events.close()
+            await self._shutdown(tasks, code)
             if install_signal_handlers:
-                for sig in (signal.SIGINT, signal.SIGTERM):
+                for sig in STOP_SIGNALS:
                     loop.remove_signal_handler(sig)
         return code
+
+    async def _shutdown(self, tasks: list[asyncio.Task[None]], code: int) -> None:
+        """Motors to zero first (the one bus worker runs calls in order, and set() refuses once
+        stopping began, so no tick can restart them), then every task, then the logs."""
+        if not self._killed:
+            await self._stop_motors()
+        for task in [*tasks, *self._background]:
+            task.cancel()
+        await asyncio.gather(*tasks, *self._background, return_exceptions=True)
+        self.watchdog.close()
+        assert self.telemetry is not None and self.events is not None
+        if self._killed:
+            return  # a killed process flushes nothing: the test reads what reached the disk
+        if code == 0 and self._stop.is_set():
+            await self._file_io(self._clear_dive_marker)
+        self._notify.send("STOPPING=1")
+        self._event("stop", f"daemon stopped ({self._stop_reason or 'exit'})")
+        for record in (self.telemetry, self.events):
+            try:
+                record.close()
+            except OSError as err:  # a full card: the journal still has it
+                log.error("closing %s: %s", record.path, err)
+
+    async def _start_motors(self) -> None:
+        missing = await self.motors.start()
+        if not missing:
+            self._event("motors", "all motors stopped")
+            return
+        assert self.motors.bank is not None
+        bank = self.motors.bank
+        unstopped = [m for a in missing for m in bank.motors_on(a)]
+        self._event(
+            "motors",
+            f"motors stopped except M{', M'.join(map(str, unstopped))}: "
+            + "; ".join(missing.values()),
+            level="error",
+        )
+        raise DeviceNotFoundError(next(iter(missing.values())))
 
     def _build_link(self) -> CommandLink | None:
         """The acoustic command link; refuses to start on an unsafe key or a missing device."""
@@ -244,7 +319,7 @@ class Daemon:
             return None
         link_cfg = self.cfg.link
         key = load_key(link_cfg.key_file)
-        if isinstance(port, str) and "://" not in port and not os.path.exists(port):
+        if isinstance(port, str) and "://" not in port and not Path(port).exists():
             raise DeviceNotFoundError(
                 f"Nanomodem: serial device {port} does not exist (link.serial_port)"
             )
@@ -262,23 +337,61 @@ class Daemon:
     async def _start_sensors(self) -> None:
         depth_cfg = self.cfg.sensors.depth
         await self.depth_sensor.start()
-        surface_pa = depth_cfg.surface_pressure_pa
-        if surface_pa is None:
+        now_unix_s = self.platform.wall_time()
+        if depth_cfg.surface_pressure_pa is not None:
+            self.zero = DepthZero(depth_cfg.surface_pressure_pa, now_unix_s)
+        else:
             measured_pa = await self.depth_sensor.mean_pressure(depth_cfg.zero_samples)
-            choice = choose_zero(measured_pa, read_saved_zero(Path(depth_cfg.zero_file)))
+            safety = self.cfg.safety
+            choice = choose_zero(
+                measured_pa,
+                read_saved_zero(Path(depth_cfg.zero_file)),
+                now_unix_s,
+                stale_after_s=safety.zero_max_age_s + safety.endurance_hard_s,
+                water_pa_per_m=self.estimator.p.water_pa_per_m,
+            )
             if choice.keep:
-                self._keep_zero(choice.pressure_pa)
+                await self._keep_zero(choice.zero)
             self._event("zero", choice.note, level="warning" if choice.doubtful else "info")
-            surface_pa = choice.pressure_pa
-        self.depth_sensor.driver.set_surface_pressure(surface_pa)
+            self.zero = choice.zero
+        self.estimator.set_zero(self.zero.pressure_pa)
         await self.imu.start()
         await self.env.start()
 
-    def _keep_zero(self, pressure_pa: float) -> None:
+    async def _keep_zero(self, zero: DepthZero) -> None:
         try:
-            save_zero(Path(self.cfg.sensors.depth.zero_file), pressure_pa)
+            await self._file_io(save_zero, Path(self.cfg.sensors.depth.zero_file), zero)
         except OSError as err:
             self._event("fault", f"cannot keep the depth zero: {err}", level="warning")
+
+    async def _file_io(self, fn: Callable[..., None], *args: Any) -> None:
+        await self.platform.file_worker.call(fn, *args)
+
+    def _prune_logs(self) -> None:
+        """Delete the oldest run logs until logging.min_free_mb is free (never this run's)."""
+        try:
+            gone = prune_old_runs(
+                self.run_dir.parent, int(self.cfg.logging.min_free_mb * MIB), keep=self.run_dir
+            )
+        except OSError as err:
+            log.error("pruning old run logs: %s", err)
+            return
+        for path in gone:
+            log.warning("deleted old run log %s to keep logging.min_free_mb free", path)
+
+    def _log_rotated(self, _part: Path) -> None:
+        self._spawn(self._file_io(self._prune_logs))
+
+    def _mark_dive(self) -> None:
+        write_atomically(self.state_dir / DIVE_MARKER, "a dive is in progress\n")
+
+    def _clear_dive_marker(self) -> None:
+        (self.state_dir / DIVE_MARKER).unlink(missing_ok=True)
+
+    def _spawn(self, job: Awaitable[None]) -> None:
+        task = asyncio.ensure_future(job)
+        self._background.add(task)
+        task.add_done_callback(self._background.discard)
 
     async def _stop_motors(self) -> None:
         try:
@@ -310,27 +423,89 @@ class Daemon:
             self._event("recovered", msg, part=part)
 
     # -- sensors ---------------------------------------------------------------------------
-    async def _read_depth(self) -> DepthSample:
-        sample = await self.depth_sensor.read()
-        self._surface_pressures.append(sample.pressure_pa)  # for a ZERO_DEPTH command
-        return sample
+    async def _read_depth(self, failures: int) -> str:
+        if failures >= RECOVER_AFTER:
+            await self.depth_sensor.start()  # reset and PROM: also what a brown-out needs
+        reading = await self.depth_sensor.read()
+        reason = self.estimator.add_depth(reading, asyncio.get_running_loop().time())
+        return f"MS5837 sample rejected: {reason}" if reason else ""
+
+    async def _read_imu(self, failures: int) -> str:
+        loop = asyncio.get_running_loop()
+        if failures >= RECOVER_AFTER or not await self._imu_mode_ok(loop.time()):
+            await self.imu.reconfigure()
+        reason = self.estimator.add_imu(await self.imu.read(), loop.time())
+        return f"BNO055 sample rejected: {reason}" if reason else ""
+
+    async def _imu_mode_ok(self, now_s: float) -> bool:
+        if now_s < self._next_mode_check_s:
+            return True
+        self._next_mode_check_s = now_s + HEALTH_CHECK_S
+        return await self.imu.mode_ok()
+
+    async def _read_env(self, failures: int) -> str:
+        temp_c, rh_pct = await self.env.read()
+        self._env = _EnvSample(temp_c, rh_pct, asyncio.get_running_loop().time())
+        self._env_new = True
+        return ""
 
     async def _sensor_task(
-        self, name: str, read: Callable[[], Any], rate_hz: float, latest: _Latest
+        self, part: str, read: Callable[[int], Awaitable[str]], rate_hz: float
     ) -> None:
+        """Read at rate_hz; a failure or an implausible sample counts towards a new set-up."""
         loop = asyncio.get_running_loop()
         period_s = 1.0 / rate_hz
         next_s = loop.time()
+        failures = 0
         while True:
             try:
-                value = await read()
+                problem = await read(failures)
             except HardwareError as err:
-                self._fault(name, str(err))
+                problem = str(err)
+            if problem:
+                failures += 1
+                self._fault(part, problem)
             else:
-                self._recovered(name, f"{name} sensor answers again")
-                latest.put(value, loop.time())
+                was_recovering, failures = failures >= RECOVER_AFTER, 0
+                set_up = " (set up again)" if was_recovering else ""
+                self._recovered(part, f"{part} answers again{set_up}")
             next_s = max(next_s + period_s, loop.time())
             await asyncio.sleep(next_s - loop.time())
+
+    async def _health_task(self) -> None:
+        """Once a second: every motor HAT's set-up read back (set up again if it was lost), and
+        the modem's state."""
+        assert self.motors.bank is not None
+        addresses = self.motors.bank.hat_addresses
+        while True:
+            for part, address in zip(HAT_PARTS, addresses):
+                await self._check_hat(part, address)
+            if self.link is not None:
+                up = self.link.modem.up
+                if up != self._modem_up:
+                    if up:
+                        self._recovered("modem", "modem link up")
+                    else:
+                        self._fault("modem", "modem link down (serial port)", level="error")
+                    self._modem_up = up
+            await asyncio.sleep(HEALTH_CHECK_S)
+
+    async def _check_hat(self, part: str, address: int) -> None:
+        try:
+            result = await self.motors.check_hat(address)
+        except HardwareError as err:
+            self._hat_failures[part] += 1
+            self._fault(part, str(err), level="error")
+            if self._hat_failures[part] >= HAT_LOST_AFTER:
+                self._hats_lost.add(address)
+            return
+        self._hat_failures[part] = 0
+        self._hats_lost.discard(address)
+        if result == "reinit":
+            self._fault(part, f"motor HAT {address:#04x} had lost its set-up (brown-out?)")
+            self._recovered(part, f"motor HAT {address:#04x} set up again")
+        else:
+            self._recovered(part, f"motor HAT {address:#04x} answers again")
 
     # -- control ---------------------------------------------------------------------------
     async def _control_task(self) -> None:
@@ -345,45 +520,92 @@ class Daemon:
             next_s = max(next_s + period_s, loop.time())
             await asyncio.sleep(next_s - loop.time())
 
-    def _fuse(self, now: float, dt_s: float) -> Estimate | None:
-        """Advance the filters with what arrived since the last tick; None until both are ready."""
-        vert_accel = self._last_out.vertical_accel_mps2 if self._last_out else 0.0
-        self.depth_filter.predict(dt_s, vert_accel)
-        # Samples since the last tick are fused one by one (the depth sensor runs faster than the
-        # tick); their time offsets within one tick are below the filters' resolution.
-        sample: DepthSample
-        for sample in self._depth.take_new():
-            self.depth_filter.update(sample.depth_m)
-        imu_samples: list[ImuReading] = self._imu.take_new()
-        if imu_samples:
-            imu = imu_samples[-1]
-            self._roll_rad, self._pitch_rad = tilt_from_accel(np.array(imu.accel_mps2))
-            rate = yaw_rate_from_gyro(np.array(imu.gyro_radps), self._roll_rad, self._pitch_rad)
-            self.heading_filter.predict(dt_s, rate)
-            self.heading_filter.update(self._measured_heading(imu))
+    def _snapshot(self, now: float, est: Estimate | None) -> Snapshot:
+        """What the safety rules and the pre-arm checks see now."""
+        e = self.estimator
+        since = self._ready_s if self._ready_s is not None else now  # nothing is late before
+        env = self._env
+        env_fresh = env is not None and now - env.t_s <= ENV_MAX_AGE_S
+        link = self.link
+        if link is None:
+            link_age = None
         else:
-            self.heading_filter.predict(dt_s, self.heading_filter.yaw_rate_radps)
-        timeout = self.cfg.control.sensor_timeout_s
-        fresh = now - self._depth.t_s <= timeout and now - self._imu.t_s <= timeout
-        heading_deg = self.heading_filter.heading_deg
-        if not (fresh and self.depth_filter.ready and heading_deg is not None):
-            return None
-        return Estimate(
-            depth_m=self.depth_filter.depth_m,
-            vz_mps=self.depth_filter.vz_mps,
-            heading_deg=heading_deg,
-            yaw_rate_radps=self.heading_filter.yaw_rate_radps,
-            roll_rad=self._roll_rad,
-            pitch_rad=self._pitch_rad,
+            link_age = now - max(since, link.last_contact_s or -math.inf)
+        return Snapshot(
+            now_s=now,
+            depth_m=est.depth_m if est is not None else None,
+            depth_age_s=now - max(e.depth_valid_s, since),
+            imu_age_s=now - max(e.imu_valid_s, since),
+            hull_temp_c=env.temp_c if env is not None and env_fresh else None,
+            hull_rh_pct=env.rh_pct if env is not None and env_fresh else None,
+            link_age_s=link_age,
+            armed_s=self.helm.armed_s(now),
+            hats_lost=tuple(sorted(self._hats_lost)),
+            loop_stalled=self._loop_stalled,
+            zero_age_s=None if self.zero is None else self.zero.age_s(self.platform.wall_time()),
+            link_key_loaded=link is not None,
+            env_sample_new=self._env_new,
         )
 
-    def _measured_heading(self, imu: ImuReading) -> float:
-        imu_cfg = self.cfg.sensors.imu
-        if imu_cfg.heading_source == "fusion" and imu.euler_deg is not None:
-            return (imu.euler_deg[0] + imu_cfg.declination_deg) % 360.0
-        mag = np.array(imu.mag_ut) - self._hard_iron_ut
-        return tilt_compensated_heading_deg(
-            mag, self._roll_rad, self._pitch_rad, imu_cfg.declination_deg
+    async def _tick(self, now: float, dt_s: float) -> None:
+        self.watchdog.feed()
+        if self.watchdog.take_trip():
+            self._loop_stalled = True
+        vert_accel = self._last_out.vertical_accel_mps2 if self._last_out else 0.0
+        est = self.estimator.step(now, dt_s, vert_accel)
+        if est is not None and not self.ready.is_set():
+            self._on_ready(now, est)
+        self._est = est
+        self._notify.watchdog(now)
+        snap = self._snapshot(now, est)
+        self._env_new = self._loop_stalled = False
+        sp = self.helm.step(now, est, snap)
+        for firing in self.helm.firings:
+            self._failsafe(now, firing)
+        for note in self.helm.take_notes():
+            self._event("helm", note)
+        if self.helm.armed_since_s is not None and not self._dive_marked:
+            self._dive_marked = True
+            self._spawn(self._file_io(self._mark_dive))
+        if est is not None or sp.mode in (Mode.DIRECT, Mode.BLIND):
+            out = self.pilot.step(dt_s, est or _NO_ESTIMATE, sp)
+        else:
+            out = self.pilot.off()  # closed loops with nothing known would steer blind
+        self._last_out = out
+        try:
+            await self.motors.set(out.throttles)
+        except HardwareError as err:
+            self._fault("motors", str(err), level="error")
+        else:
+            self._recovered("motors", "motors answer again")
+        self._log_tick(now, est, sp, out.throttles)
+
+    def _on_ready(self, now: float, est: Estimate) -> None:
+        self.ready.set()
+        self._ready_s = now
+        self._notify.send("READY=1")
+        self._event(
+            "ready",
+            f"estimates ready: depth {est.depth_m:.3f} m, heading {est.heading_deg:.1f} deg",
+        )
+        if self._unclean_start and est.depth_m > UNCLEAN_RESTART_DEPTH_M:
+            self.helm.fire(
+                FailsafeKind.UNCLEAN_RESTART,
+                Action.SURFACE,
+                f"restarted at {est.depth_m:.2f} m after an unclean exit (dive marker present)",
+                now,
+            )
+
+    def _failsafe(self, now: float, firing: Firing) -> None:
+        kind, action = firing.kind.label, firing.action.name
+        self.failsafe_log.append({"at_s": now, "kind": kind, "action": action})
+        self._event(
+            "failsafe",
+            f"{kind}: {firing.cause} -> {action}",
+            level="error",
+            failsafe=kind,
+            action=action,
+            cause=firing.cause,
         )
 
     # -- commands --------------------------------------------------------------------------
@@ -391,23 +613,25 @@ class Daemon:
         """Carry out one command now; returns the refusal reason (then nothing changed)."""
         now = asyncio.get_running_loop().time()
         try:
-            reason = self.helm.execute(cmd, now, self._est)
+            reason = self.helm.execute(cmd, now, self._est, self._snapshot(now, self._est))
         except Exception:  # a bug in one command must not take the link or the loop down
             log.exception("command %s failed", cmd)
             reason = NakReason.BUSY
         word = "accepted" if reason is None else f"refused ({reason.name})"
         level = "info" if reason is None else "warning"
         self._event("command", f"{word} {cmd} from {source}", level=level)
+        for note in self.helm.take_notes():
+            self._event("helm", note)
         return reason
 
     def _zero_depth_here(self) -> bool:
         """Take the recent pressures as zero depth (a ZERO_DEPTH command at the surface)."""
-        if not self._surface_pressures:
+        surface_pa = self.estimator.recent_surface_pressure()
+        if surface_pa is None:
             return False
-        surface_pa = sum(self._surface_pressures) / len(self._surface_pressures)
-        self.depth_sensor.driver.set_surface_pressure(surface_pa)
-        self.depth_filter.reset(0.0)
-        self._keep_zero(surface_pa)
+        self.estimator.set_zero(surface_pa)
+        self.zero = DepthZero(surface_pa, self.platform.wall_time())
+        self._spawn(self._keep_zero(self.zero))
         self._event("zero", f"depth zeroed at {surface_pa:.0f} Pa by command")
         return True
 
@@ -416,59 +640,62 @@ class Daemon:
         est = self._est
         return Status(
             depth_m=est.depth_m if est else None,
-            heading_deg=est.heading_deg if est else None,
+            heading_deg=est.heading_deg if est and est.heading_ok else None,
             mode=self.helm.mode_code,
-            failsafes=0,
+            failsafes=self.helm.safety.mask,
             supply_v=self.link.supply_v if self.link else None,
         )
 
-    async def _tick(self, now: float, dt_s: float) -> None:
-        est = self._fuse(now, dt_s)
-        if est is not None and not self.ready.is_set():
-            self.ready.set()
-            self._notify.send("READY=1")
-            self._event(
-                "ready",
-                f"estimates ready: depth {est.depth_m:.3f} m, heading {est.heading_deg:.1f} deg",
-            )
-        self._est = est
-        self._notify.watchdog(now)
-        sp = self.helm.step(now, est)
-        if self.helm.note:
-            self._event("mission", self.helm.note)
-        if est is not None:
-            out = self.pilot.step(dt_s, est, sp)
-        elif sp.mode is Mode.DIRECT:
-            out = self.pilot.step(dt_s, _NO_ESTIMATE, sp)  # DIRECT reads no estimate
-        else:
-            # Closed loops without fresh sensors would steer blind: motors off until data returns.
-            out = self.pilot.off()
-        self._last_out = out
-        try:
-            await self.motors.set(out.throttles)
-        except HardwareError as err:
-            self._fault("motors", str(err), level="error")
-        else:
-            self._recovered("motors", "motors answer again")
-        self._log_tick(now, est, sp, self.motors.last_throttles)
+    def _health(self, now: float) -> dict[str, int | None]:
+        """Per-part health for the telemetry row (HEALTH_CODES)."""
+        lost_s = self.cfg.safety.sensor_lost_s
+        since = self._ready_s if self._ready_s is not None else now
+
+        def code(part: str, lost: bool) -> int:
+            if lost:
+                return HEALTH_CODES["lost"]
+            return HEALTH_CODES["degraded" if part in self._faults else "ok"]
+
+        e = self.estimator
+        env_t = self._env.t_s if self._env is not None else since
+        assert self.motors.bank is not None
+        health: dict[str, int | None] = {
+            "health_ms5837": code("ms5837", now - max(e.depth_valid_s, since) >= lost_s),
+            "health_bno055": code("bno055", now - max(e.imu_valid_s, since) >= lost_s),
+            "health_sht31": code("sht31", now - env_t > ENV_MAX_AGE_S),
+        }
+        for part, address in zip(HAT_PARTS, self.motors.bank.hat_addresses):
+            health[f"health_{part}"] = code(part, address in self._hats_lost)
+        health["health_modem"] = (
+            None if self.link is None else code("modem", not self.link.modem.up)
+        )
+        return health
 
     def _log_tick(
-        self, now: float, est: Estimate | None, sp: Any, throttles: tuple[float, ...]
+        self, now: float, est: Estimate | None, sp: Setpoints, throttles: tuple[float, ...]
     ) -> None:
-        env = self._env.value
+        """One telemetry row; thr_* are the commanded throttles, driven_mask what reached the
+        HATs (the driver's cache is NaN where a write failed)."""
+        env = self._env
+        driven = self.motors.last_throttles
+        closed_loop = sp.mode in (Mode.HOLD, Mode.SURFACE)
         row: dict[str, Any] = {
             "t_s": now,
             "mode": sp.mode.value,
             "depth_m": est.depth_m if est else None,
-            "depth_sp_m": sp.depth_m if sp.mode in (Mode.HOLD, Mode.SURFACE) else None,
+            "depth_sp_m": sp.depth_m if closed_loop else None,
             "heading_deg": est.heading_deg if est else None,
-            "heading_sp_deg": sp.heading_deg if sp.mode in (Mode.HOLD, Mode.SURFACE) else None,
-            "roll_deg": math.degrees(self._roll_rad),
-            "pitch_deg": math.degrees(self._pitch_rad),
+            "heading_sp_deg": sp.heading_deg if closed_loop and sp.heading_hold else None,
+            "roll_deg": math.degrees(self.estimator.roll_rad),
+            "pitch_deg": math.degrees(self.estimator.pitch_rad),
             "accel_x_mps2": sp.accel_x_mps2,
             "accel_y_mps2": sp.accel_y_mps2,
-            "temp_c": env[0] if env else None,
-            "rh_pct": env[1] if env else None,
+            "temp_c": env.temp_c if env else None,
+            "rh_pct": env.rh_pct if env else None,
+            "failsafes": self.helm.safety.mask,
+            "fs_action": self.helm.safety.action.name,
+            "driven_mask": sum(1 << i for i, t in enumerate(driven) if math.isfinite(t)),
+            **self._health(now),
         }
         for i, value in enumerate(throttles, start=1):
             row[f"thr_{i}"] = value
@@ -483,8 +710,8 @@ class Daemon:
             observer(row)
 
 
-# DIRECT does not read the estimate; this stands in while the sensors have not answered.
-_NO_ESTIMATE = Estimate(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+# DIRECT and BLIND do not need an estimate; this stands in while the sensors have not answered.
+_NO_ESTIMATE = Estimate(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, depth_ok=False, heading_ok=False)
 
 
 def run_daemon(

@@ -13,6 +13,7 @@ import asyncio
 import logging
 import math
 import os
+import time
 from collections.abc import Callable, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -20,6 +21,8 @@ from pathlib import Path
 from typing import Any, Protocol, TypeVar
 
 from zodiaq_fw.config import Config
+from zodiaq_fw.control.depth_zero import DepthZero
+from zodiaq_fw.control.estimation import DepthReading
 from zodiaq_fw.drivers.bno055 import BNO055Imu, ImuReading
 from zodiaq_fw.drivers.motors import MotorBank, MotorWiring
 from zodiaq_fw.drivers.ms5837 import MS5837
@@ -72,6 +75,7 @@ class Platform:
     file_worker: BusWorker = field(default_factory=lambda: InlineBusWorker())  # blocking file I/O
     truth: TruthSource | None = None  # simulator only: extra log columns of true state
     truth_columns: tuple[str, ...] = field(default=())
+    wall_time: Callable[[], float] = time.time  # Unix s: ages that outlive a process (depth zero)
 
 
 def pi_platform(cfg: Config) -> Platform:
@@ -88,13 +92,6 @@ def pi_platform(cfg: Config) -> Platform:
     )
 
 
-@dataclass(frozen=True)
-class DepthSample:
-    pressure_pa: float
-    temperature_c: float
-    depth_m: float
-
-
 class DepthSensor:
     """MS5837 with non-blocking conversions: the event loop awaits the conversion time."""
 
@@ -107,17 +104,17 @@ class DepthSensor:
             model=depth.part.removeprefix("MS5837-"),
             bus_name=platform.bus_name,
             osr=depth.osr,
-            fluid_density_kgm3=cfg.fluid.density_kgm3,
-            gravity_mps2=cfg.fluid.gravity_mps2,
         )
 
     async def start(self) -> None:
+        """Reset and load the PROM (also the recovery after a brown-out: the datasheet wants a
+        reset after every power-on to load the PROM into the chip's registers)."""
         await self._worker.call(self.driver.reset)
         await asyncio.sleep(self.driver.RESET_TIME_S)
         await self._worker.call(self.driver.load_prom)
 
-    async def measure(self) -> tuple[float, float]:
-        """One pressure (Pa) and temperature (C) measurement: two conversions, never sleeping."""
+    async def read(self) -> DepthReading:
+        """One pressure and temperature measurement: two conversions, never sleeping."""
         wait_s = self.driver.conversion_time_s
         await self._worker.call(self.driver.start_temperature)
         await asyncio.sleep(wait_s)
@@ -125,33 +122,51 @@ class DepthSensor:
         await self._worker.call(self.driver.start_pressure)
         await asyncio.sleep(wait_s)
         d1 = await self._worker.call(self.driver.read_adc)
-        return self.driver.compute(d1, d2)
+        pressure_pa, temperature_c = self.driver.compute(d1, d2)
+        return DepthReading(pressure_pa, temperature_c, d1, d2)
 
     async def mean_pressure(self, samples: int) -> float:
         """Mean of `samples` pressure readings (Pa)."""
-        pressures = [(await self.measure())[0] for _ in range(samples)]
+        pressures = [(await self.read()).pressure_pa for _ in range(samples)]
         return sum(pressures) / len(pressures)
 
-    async def read(self) -> DepthSample:
-        pressure_pa, temperature_c = await self.measure()
-        return DepthSample(pressure_pa, temperature_c, self.driver.depth_m(pressure_pa))
 
-
-def read_saved_zero(path: Path) -> float | None:
-    """The zero-depth pressure kept in `path` (Pa), None if there is none or it is unreadable."""
+def read_saved_zero(path: Path) -> DepthZero | None:
+    """The zero kept in `path`: "pressure_pa [taken_unix_s]"; None if none or unreadable."""
     try:
-        value = float(path.read_text().strip())
-    except (OSError, ValueError):
+        fields = path.read_text().split()
+        pressure_pa = float(fields[0])
+        taken_s = float(fields[1]) if len(fields) > 1 else None
+    except (OSError, ValueError, IndexError):
         return None
-    return value if math.isfinite(value) else None
+    if not (math.isfinite(pressure_pa) and pressure_pa > 0.0):
+        return None
+    if taken_s is not None and not math.isfinite(taken_s):
+        taken_s = None
+    return DepthZero(pressure_pa, taken_s)
 
 
-def save_zero(path: Path, pressure_pa: float) -> None:
-    """Keep the zero-depth pressure (atomic: a crash leaves the old file or the new one)."""
+def write_atomically(path: Path, text: str) -> None:
+    """Replace path with text: written, fsynced, renamed, the folder fsynced (a crash leaves the
+    old file or the new one, never a torn one)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(f"{pressure_pa:.1f}\n")
+    with open(tmp, "w", encoding="utf-8") as file:
+        file.write(text)
+        file.flush()
+        os.fsync(file.fileno())
     os.replace(tmp, path)
+    folder = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(folder)
+    finally:
+        os.close(folder)
+
+
+def save_zero(path: Path, zero: DepthZero) -> None:
+    """Keep the depth zero (pressure and, when known, the wall-clock time it was taken)."""
+    taken = "" if zero.taken_unix_s is None else f" {zero.taken_unix_s:.0f}"
+    write_atomically(path, f"{zero.pressure_pa:.1f}{taken}\n")
 
 
 class ImuSensor:
@@ -171,6 +186,14 @@ class ImuSensor:
     async def read(self) -> ImuReading:
         assert self.driver is not None, "start() first"
         return await self._platform.worker.call(self.driver.read)
+
+    async def mode_ok(self) -> bool:
+        assert self.driver is not None, "start() first"
+        return await self._platform.worker.call(self.driver.mode_ok)
+
+    async def reconfigure(self) -> None:
+        assert self.driver is not None, "start() first"
+        await self._platform.worker.call(self.driver.reconfigure)
 
 
 class EnvSensor:
@@ -203,13 +226,16 @@ class MotorOutput:
         self.bank: MotorBank | None = None
         self._stopping = False
 
-    async def start(self) -> None:
+    async def start(self) -> dict[int, str]:
+        """Set up every HAT that answers and stop its motors; returns the missing ones
+        (address -> why), whose motors could not be stopped."""
         wiring = [
             MotorWiring(w.motor, w.hat_address, w.channel, w.polarity) for w in self._cfg.wiring
         ]
         self.bank = await self._platform.worker.call(
             MotorBank, self._platform.i2c, wiring, self._cfg.cap, self._platform.bus_name
         )
+        return dict(self.bank.missing)
 
     async def set(self, throttles: tuple[float, ...]) -> None:
         assert self.bank is not None, "start() first"
@@ -220,6 +246,21 @@ class MotorOutput:
         self._stopping = True
         if self.bank is not None:
             await self._platform.worker.call(self.bank.stop_all)
+
+    def stop_now(self) -> None:
+        """Stop every motor from the calling thread (the loop-stall watchdog), not the worker."""
+        if self.bank is not None:
+            self.bank.stop_all()
+
+    async def check_hat(self, address: int) -> str:
+        """Health check of one HAT: "ok", "reinit" (it had lost its set-up and was set up again)
+        or raises HardwareError (it does not answer, or setting it up failed)."""
+        assert self.bank is not None, "start() first"
+        worker = self._platform.worker
+        if address not in self.bank.missing and await worker.call(self.bank.hat_ok, address):
+            return "ok"
+        await worker.call(self.bank.setup_hat, address)
+        return "reinit"
 
     @property
     def last_throttles(self) -> tuple[float, ...]:

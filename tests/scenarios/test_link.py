@@ -46,12 +46,25 @@ def test_attacker_gets_nothing_accepted() -> None:
     # Almost every attacker frame reached the robot and was dropped silently.
     assert link["rejected"] >= 1900, link
     assert link["repeats"] <= 10, "replays of the last frame are answered at most 10 times"
-    # Only the operator's commands were executed, each once, and the robot kept holding.
-    assert link["executed"] == link["sent"] == len(load_scenario("attack").commands), link
+    # Only the operator's commands were executed, each once; the robot kept holding until the
+    # jamming cut it off from the operator for link_loss_s, then it surfaced.
+    got = [e["reply"] for e in link["exchanges"]]
+    executed = sum(r is not None for r in got)
+    assert link["executed"] == executed, link
     assert s["depth_err_max_m"] <= 0.01 and s["heading_err_max_deg"] <= 3.0, s
-    # The first command after the attack ended gets through on its first attempt.
+    fired = [(f["kind"], f["action"]) for f in s["failsafes"]]
+    assert fired == [("link_loss", "SURFACE")], fired
+    assert 600.0 <= s["failsafes"][0]["at_s"] <= 660.0, s["failsafes"]
+    assert s["surfaced_at_s"] is not None, "want the jammed robot at the surface"
+    # After the attack: the first frame is answered on its first attempt, clear gives the helm
+    # back, and the operator's next command is carried out.
     after = [e for e in link["exchanges"] if e["sent_s"] > link["attacker_done_s"]]
-    assert after and after[0]["reply"] == "ACK" and after[0]["attempts"] == 1, after
+    assert [(e["command"], e["reply"]) for e in after] == [
+        ("status", "ACK"),
+        ("clear", "ACK"),
+        ("depth", "ACK"),
+    ], after
+    assert after[0]["attempts"] == 1, after
 
 
 def test_descend_and_scan_mission() -> None:
@@ -72,9 +85,9 @@ duration_s: 40
 start: {depth_m: 1.0, heading_deg: 0}
 commands:
   - {at_s: 0, cmd: hold}
-  - {at_s: 3, cmd: depth, depth_m: 9.0}
+  - {at_s: 3, cmd: depth, depth_m: 9.0, beyond_limits: true}
   - {at_s: 6, cmd: zero_depth}
-  - {at_s: 9, cmd: motors, throttles: {6: 0.95}}
+  - {at_s: 9, cmd: motors, throttles: {6: 0.95}, beyond_limits: true}
   - {at_s: 12, cmd: status}
 score_from_s: 0
 """

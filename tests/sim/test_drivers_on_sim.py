@@ -20,6 +20,7 @@ from hw_sim.chips.ms5837 import SimMS5837
 from hw_sim.chips.pca9685 import SimPCA9685
 from hw_sim.chips.sht31 import SimSHT31
 from hw_sim.i2c_bus import SimI2CBus
+from zodiaq_fw.control.estimation import Estimator, EstimatorParams
 from zodiaq_fw.drivers.bno055 import BNO055Imu
 from zodiaq_fw.drivers.motors import MotorBank, default_wiring
 from zodiaq_fw.drivers.ms5837 import MS5837
@@ -113,13 +114,24 @@ def test_ms5837_round_trip_within_a_few_pa(
 def test_ms5837_depth_after_zeroing(bus: SimI2CBus, clock: FakeClock) -> None:
     truth = [(101_000.0, 15.0)]
     bus.attach(SimMS5837(read_truth=lambda: truth[0], now_s=clock.now))
-    sensor = MS5837(bus, fluid_density_kgm3=997.0, gravity_mps2=9.80665)
+    sensor = MS5837(bus)
     _ms5837_init(sensor, clock)
     surface_pa, _ = _ms5837_sample(sensor, clock)
-    sensor.set_surface_pressure(surface_pa)
+    estimator = Estimator(
+        EstimatorParams(
+            accel_noise_mps2=0.001,
+            bias_walk_mps2=0.001,
+            depth_noise_m=0.002,
+            mag_gain=0.1,
+            water_pa_per_m=997.0 * 9.80665,
+            max_depth_m=2.5,
+            fresh_s=1.0,
+        )
+    )
+    estimator.set_zero(surface_pa)
     truth[0] = (101_000.0 + 997.0 * 9.80665 * 1.5, 15.0)
     pressure_pa, _ = _ms5837_sample(sensor, clock)
-    depth_m = sensor.depth_m(pressure_pa)
+    depth_m = estimator.depth_of(pressure_pa)
     assert abs(depth_m - 1.5) < 0.001, f"want 1.5 m, got {depth_m}"
 
 
@@ -400,11 +412,33 @@ def test_motors_stop_all_writes_every_motor_regardless_of_cache(
     assert bank.last_throttles == (0.0,) * 12
 
 
-def test_motors_absent_hat_is_device_not_found(bus: SimI2CBus, clock: FakeClock) -> None:
-    for address in (0x60, 0x61):
-        bus.attach(SimPCA9685(now_s=clock.now, address=address))
-    with pytest.raises(DeviceNotFoundError, match=r"@0x62 on i2c-1: no answer"):
-        _bank(bus)
+def test_motors_absent_hat_is_listed_and_the_others_are_stopped(
+    bus: SimI2CBus, clock: FakeClock
+) -> None:
+    hats = [SimPCA9685(now_s=clock.now, address=a) for a in (0x60, 0x61)]
+    for hat in hats:
+        bus.attach(hat)
+    bank = _bank(bus)
+    assert list(bank.missing) == [0x62] and "@0x62 on i2c-1: no answer" in bank.missing[0x62]
+    assert all(t == 0.0 for hat in hats for t in hat.throttles()), "want M1..M8 braked"
+    assert bank.motors_on(0x62) == (9, 10, 11, 12)
+    with pytest.raises(ActuatorWriteError, match="motor 9 "):
+        bank.stop_all()
+    bank.stop_all(only_present=True)
+
+
+def test_motors_hat_brown_out_is_seen_and_set_up_again(bus: SimI2CBus, clock: FakeClock) -> None:
+    hats = _hats(bus, clock)
+    bank = _bank(bus)
+    bank.set_throttles([0.5] * 12)
+    assert bank.hat_ok(0x61)
+    hats[0x61].power_on()  # brown-out: asleep, every output off
+    assert hats[0x61].throttles() == [None] * 4
+    assert not bank.hat_ok(0x61)
+    bank.setup_hat(0x61)
+    bank.set_throttles([0.5] * 12)
+    got = [abs(t) for t in hats[0x61].throttles() if t is not None]
+    assert got == pytest.approx([0.5] * 4, abs=1e-3), hats[0x61].throttles()
 
 
 def test_motors_write_failure_names_motor_hat_and_bus_and_retries(

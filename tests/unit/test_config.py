@@ -18,10 +18,14 @@ import yaml
 
 from zodiaq_fw.config import (
     Config,
+    LoggingConfig,
     MotorWiringConfig,
+    SafetyConfig,
     check_config_main,
     config_to_dict,
+    deep_merge,
     load_config,
+    load_yaml,
     parse_config,
     parse_dataclass,
 )
@@ -100,6 +104,67 @@ def test_shipped_file_writes_every_field_out() -> None:
 
     absent = list(missing(Config, shipped_data(), ""))
     assert absent == [], f"want every key in {SHIPPED.name}, missing {absent}"
+
+
+# The names and defaults the daemon's failsafes and logs read (config/README.md, safety section).
+AGREED_DEFAULTS = {
+    "safety": {
+        "max_depth_m": 2.5,
+        "max_depth_margin_m": 0.2,
+        "max_hull_temp_c": 60.0,
+        "over_temp_s": 10.0,
+        "max_hull_rh_pct": 85.0,
+        "leak_rh_rise_pct": 10.0,
+        "leak_rh_rate_pct_per_min": 1.0,
+        "leak_rh_rate_window_s": 120.0,
+        "link_loss_s": 600.0,
+        "endurance_s": 3000.0,
+        "endurance_hard_s": 3600.0,
+        "sensor_lost_s": 1.0,
+        "loop_stall_s": 1.0,
+        "surface_depth_m": 0.1,
+        "blind_ascent_throttle": 0.5,
+        "blind_ascent_s": 120.0,
+        "max_accel_s": 120.0,
+        "max_direct_s": 120.0,
+        "zero_max_age_s": 21600.0,
+    },
+    "logging": {"max_file_mb": 50.0, "min_free_mb": 200.0},
+}
+
+
+@pytest.mark.parametrize(
+    ("section", "cls"), [("safety", SafetyConfig), ("logging", LoggingConfig)], ids=str
+)
+def test_failsafe_and_log_keys_have_the_agreed_names_and_defaults(section: str, cls: type) -> None:
+    want = AGREED_DEFAULTS[section]
+    shipped = getattr(load_config(SHIPPED), section)
+    for name, value in want.items():
+        assert getattr(cls(), name) == value, f"{section}.{name}: want default {value}"
+        assert getattr(shipped, name) == value, f"{section}.{name}: want {value} in the file"
+
+
+def test_every_number_has_a_lower_and_an_upper_limit() -> None:
+    """So a slip such as omega_max_radps: 1e308 (a robot that ACKs and never moves) is refused.
+
+    motors.normals is exempt: each is checked to be a unit vector instead.
+    """
+
+    def numeric(tp: Any) -> bool:
+        return tp in (int, float) or any(numeric(arg) for arg in typing.get_args(tp))
+
+    unbounded = [
+        f"{cls.__name__}.{f.name}"
+        for cls in schema_classes()
+        for f in dataclasses.fields(cls)  # type: ignore[arg-type]
+        if numeric(typing.get_type_hints(cls)[f.name])
+        and f.name != "normals"
+        and not (
+            "choices" in f.metadata
+            or ({"min", "gt"} & f.metadata.keys() and {"max", "lt"} & f.metadata.keys())
+        )
+    ]
+    assert unbounded == [], f"want limits on both sides, none on {unbounded}"
 
 
 def test_every_schema_field_has_a_doc() -> None:
@@ -205,6 +270,14 @@ def _delete(path: tuple[str | int, ...]) -> Callable[[dict[str, Any]], None]:
         for part in path[:-1]:
             node = node[part]
         del node[path[-1]]
+
+    return apply
+
+
+def _both(*changes: Callable[[dict[str, Any]], None]) -> Callable[[dict[str, Any]], None]:
+    def apply(data: dict[str, Any]) -> None:
+        for change in changes:
+            change(data)
 
     return apply
 
@@ -349,6 +422,94 @@ BAD_VALUES = [
         "duplicate HAT channel",
         "'hat_address 0x61 channel 1'",
     ),
+    # absurd values that would leave a robot which ACKs every command and never moves
+    (
+        "omega-absurd",
+        _set(("motors", "omega_max_radps"), 1e308),
+        "motors.omega_max_radps",
+        "out of range",
+        "1e+308",
+    ),
+    ("kf-absurd", _set(("motors", "k_f_nspr"), 1e300), "motors.k_f_nspr", "out of range", "1e+300"),
+    ("kq-high", _set(("motors", "k_q_nmspr"), 2.0), "motors.k_q_nmspr", "out of range", "2.0"),
+    (
+        "inertia-absurd",
+        _set(("robot", "inertia_zz_kgm2"), 1e300),
+        "robot.inertia_zz_kgm2",
+        "out of range",
+        "1e+300",
+    ),
+    (
+        "link-loss-zero",
+        _set(("safety", "link_loss_s"), 0),
+        "safety.link_loss_s",
+        "out of range",
+        "0",
+    ),
+    (
+        "free-negative",
+        _set(("logging", "min_free_mb"), -1),
+        "logging.min_free_mb",
+        "out of range",
+        "-1",
+    ),
+    # timeouts shorter than what they time out
+    (
+        "timeout-vs-imu",
+        _both(_set(("sensors", "imu", "rate_hz"), 5.0), _set(("control", "sensor_timeout_s"), 0.1)),
+        "control.sensor_timeout_s",
+        "not longer than the period of sensors.imu.rate_hz",
+        "0.1",
+    ),
+    (
+        "timeout-vs-depth",
+        _set(("sensors", "depth", "rate_hz"), 1.0),
+        "control.sensor_timeout_s",
+        "not longer than the period of sensors.depth.rate_hz",
+        "1.0",
+    ),
+    (
+        "timeout-vs-tick",
+        _both(_set(("control", "rate_hz"), 5.0), _set(("control", "sensor_timeout_s"), 0.2)),
+        "control.sensor_timeout_s",
+        "not longer than the period of control.rate_hz",
+        "0.2",
+    ),
+    (
+        "lost-vs-depth",
+        _both(_set(("sensors", "depth", "rate_hz"), 2.0), _set(("safety", "sensor_lost_s"), 0.4)),
+        "safety.sensor_lost_s",
+        "not longer than the period of sensors.depth.rate_hz",
+        "0.4",
+    ),
+    (
+        "stall-vs-tick",
+        _both(_set(("control", "rate_hz"), 5.0), _set(("safety", "loop_stall_s"), 0.1)),
+        "safety.loop_stall_s",
+        "not longer than the period of control.rate_hz",
+        "0.1",
+    ),
+    (
+        "endurance",
+        _set(("safety", "endurance_hard_s"), 3000.0),
+        "safety.endurance_hard_s",
+        "not longer than safety.endurance_s",
+        "3000.0",
+    ),
+    (
+        "blind-above-cap",
+        _set(("safety", "blind_ascent_throttle"), 0.9),
+        "safety.blind_ascent_throttle",
+        "above motors.cap",
+        "0.9",
+    ),
+    (
+        "surface-below-max",
+        _both(_set(("safety", "max_depth_m"), 0.5), _set(("safety", "surface_depth_m"), 0.5)),
+        "safety.surface_depth_m",
+        "not shallower than safety.max_depth_m",
+        "0.5",
+    ),
     ("not-unit", _one_bad_normal, "motors.normals[11]", "not a unit vector", "(0.0, 0.1, 1.0)"),
     ("empty-path", _set(("link", "key_file"), ""), "link.key_file", "wrong length", "''"),
     (
@@ -429,8 +590,17 @@ def test_bad_value_names_key_path_and_value(
             "duplicate motor: got 3; allowed: each of motors 1..12 exactly once "
             "(motor 3 is also at motors.wiring[2])",
         ),
+        (
+            _both(
+                _set(("sensors", "imu", "rate_hz"), 5.0),
+                _set(("control", "sensor_timeout_s"), 0.1),
+            ),
+            "config/zodiaq.yaml: control.sensor_timeout_s: not longer than the period of "
+            "sensors.imu.rate_hz: got 0.1; allowed: more than 1 / sensors.imu.rate_hz = 0.2 s "
+            "(else every sample is stale and every command is NAKed BUSY)",
+        ),
     ],
-    ids=["range", "unknown", "hex-choices", "duplicate"],
+    ids=["range", "unknown", "hex-choices", "duplicate", "timeout"],
 )
 def test_whole_message(change: Callable[[dict[str, Any]], None], want: str) -> None:
     data = shipped_data()
@@ -460,6 +630,8 @@ BAD_FILES = [
     ("empty", b"", "top level: not a mapping: got None"),
     ("version", b"config_version: 2\nrobot: {}\n", "config_version: unsupported version: got 2"),
     ("not-utf8", b"config_version: 1\nname: \xff\n", "not UTF-8 text: byte 24"),
+    ("nested-lists", b"[" * 10_000, "invalid YAML: lists or mappings nested too deeply to read"),
+    ("nested-maps", b"{a: " * 5_000, "invalid YAML: lists or mappings nested too deeply to read"),
 ]
 
 
@@ -483,6 +655,80 @@ def test_unreadable_file(tmp_path: Path, name: str) -> None:
 def test_config_error_is_a_value_error() -> None:
     with pytest.raises(ValueError):
         parse_config([])
+
+
+def test_load_yaml_rules() -> None:
+    assert load_yaml(b"a: 1.0e300\nb: 1e-3\nc: 3.3e3\n", "x") == {
+        "a": 1e300,
+        "b": 1e-3,
+        "c": 3300.0,
+    }
+    with pytest.raises(ConfigError, match=r"^x: line 2, column 1: invalid YAML: found duplicate"):
+        load_yaml(b"a: 1\na: 2\n", "x")
+
+
+# ------------------------------------------------------------------------------------- overrides
+def test_deep_merge() -> None:
+    base = {"a": {"b": 1, "c": [1, 2]}, "d": 2}
+    over = {"a": {"c": [3], "e": {"f": 4}}, "d": {"g": 5}}
+    before = copy.deepcopy((base, over))
+    assert deep_merge(base, over) == {"a": {"b": 1, "c": [3], "e": {"f": 4}}, "d": {"g": 5}}
+    assert (base, over) == before, "inputs unchanged"
+
+
+def test_overrides_are_merged_over_the_file() -> None:
+    shipped = load_config(SHIPPED)
+    cfg = load_config(SHIPPED, {"safety": {"endurance_s": 90, "endurance_hard_s": 120}})
+    assert (cfg.safety.endurance_s, cfg.safety.endurance_hard_s) == (90.0, 120.0)
+    assert cfg.safety.max_depth_m == 2.5, "the keys not overridden keep the file's values"
+    assert dataclasses.replace(cfg, safety=shipped.safety) == shipped
+
+
+@pytest.mark.parametrize(
+    ("overrides", "want"),
+    [
+        (
+            {"safety": {"endurance_s": 1e9}},
+            "scn.yaml: config.safety.endurance_s: out of range: got 1000000000.0",
+        ),
+        ({"safety": {"endurnce_s": 90}}, "scn.yaml: config.safety.endurnce_s: unknown key"),
+        ({"safety": 5}, "scn.yaml: config.safety: wrong type: got 5"),
+        ({7: 1}, "scn.yaml: config.7: unknown key"),
+        ({"motors": {"wiring": []}}, "scn.yaml: config.motors.wiring: wrong length 0"),
+        (
+            {"motors": {"wiring": [{"motor": 1}] * 12}},
+            "scn.yaml: config.motors.wiring[0].hat_address: missing required key",
+        ),
+        (
+            # the key at fault is the file's, the other of the cross-field check the scenario's
+            {"safety": {"endurance_s": 9000}},
+            "scn.yaml: config.safety.endurance_hard_s: not longer than safety.endurance_s: "
+            "got 3600.0; allowed: more than safety.endurance_s = 9000 s",
+        ),
+        (
+            {"sensors": {"imu": {"rate_hz": 5}}, "control": {"sensor_timeout_s": 0.1}},
+            "scn.yaml: config.control.sensor_timeout_s: not longer than the period of "
+            "sensors.imu.rate_hz",
+        ),
+    ],
+    ids=["range", "unknown", "section", "int-key", "list", "in-list", "cross", "timeout"],
+)
+def test_a_bad_override_names_the_overrides(overrides: dict[Any, Any], want: str) -> None:
+    got = error_of(lambda: load_config(SHIPPED, overrides, overrides_source="scn.yaml"))
+    assert got.startswith(want), f"want {want!r}..., got {got!r}"
+
+
+def test_overrides_source_defaults_to_scenario() -> None:
+    got = error_of(lambda: load_config(SHIPPED, {"safety": {"endurance_s": 1e9}}))
+    assert got.startswith("scenario: config.safety.endurance_s: out of range"), got
+
+
+def test_a_bad_file_key_names_the_file_even_with_overrides(tmp_path: Path) -> None:
+    data = shipped_data()
+    data["motors"]["cap"] = 1.5
+    path = write_yaml(tmp_path, data)
+    got = error_of(lambda: load_config(path, {"safety": {"endurance_s": 90}}, overrides_source="s"))
+    assert got.startswith(f"{path}: motors.cap: out of range: got 1.5"), got
 
 
 # ------------------------------------------------------------------------------ check_config_main

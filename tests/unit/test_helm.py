@@ -1,30 +1,54 @@
-"""The helm: commands, missions and their refusals, without hardware or time."""
+"""The helm: commands, missions, failsafes and their refusals, without hardware or time."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
+from zodiaq_fw.config import SafetyConfig
+from zodiaq_fw.control.estimation import Estimate
 from zodiaq_fw.control.helm import MISSION_MODE_CODE, Helm
 from zodiaq_fw.control.modes import Mode
-from zodiaq_fw.control.pilot import Estimate
+from zodiaq_fw.control.safety import Action, FailsafeKind, Snapshot
 from zodiaq_fw.link.commands import (
+    AccelCommand,
     CameraAction,
     CameraCommand,
+    ClearCommand,
     CommandLimits,
     DepthCommand,
+    HeadingCommand,
     HoldCommand,
     MissionAbortCommand,
     MissionId,
     MissionStartCommand,
+    MotorsCommand,
     NakReason,
+    StopCommand,
+    SurfaceCommand,
     ZeroDepthCommand,
 )
 
 LIMITS = CommandLimits(max_depth_m=2.5, cap=0.8, max_accel_mps2=0.1)
+CFG = SafetyConfig()
 
 
-def est(depth_m: float = 1.0, heading_deg: float = 30.0) -> Estimate:
-    return Estimate(depth_m, 0.0, heading_deg, 0.0, 0.0, 0.0)
+def est(depth_m: float = 1.0, heading_deg: float = 30.0, **flags: bool) -> Estimate:
+    return Estimate(depth_m, 0.0, heading_deg, 0.0, 0.0, 0.0, **flags)
+
+
+def snap(now_s: float = 0.0, **changes: object) -> Snapshot:
+    base = Snapshot(
+        now_s=now_s,
+        depth_m=1.0,
+        depth_age_s=0.05,
+        imu_age_s=0.05,
+        hull_temp_c=30.0,
+        hull_rh_pct=40.0,
+        link_age_s=1.0,
+        armed_s=None,
+    )
+    return dataclasses.replace(base, **changes)  # type: ignore[arg-type]
 
 
 def helm(zero_ok: bool = True) -> tuple[Helm, list[int]]:
@@ -34,53 +58,156 @@ def helm(zero_ok: bool = True) -> tuple[Helm, list[int]]:
         zeroed.append(1)
         return zero_ok
 
-    return Helm(LIMITS, zero_depth=zero), zeroed
+    return Helm(LIMITS, CFG, zero_depth=zero), zeroed
+
+
+def holding(depth_m: float = 1.0) -> Helm:
+    h, _ = helm()
+    assert h.execute(HoldCommand(), 0.0, est(depth_m), snap()) is None
+    h.step(0.05, est(depth_m), snap(0.05))
+    return h
 
 
 def test_a_mission_reports_itself_and_an_operator_command_overrides_it() -> None:
     h, _ = helm()
-    assert h.execute(MissionStartCommand(MissionId.SQUARE), 0.0, est()) is None
+    assert h.execute(MissionStartCommand(MissionId.SQUARE), 0.0, est(), snap()) is None
     assert h.mode_code == MISSION_MODE_CODE and h.modes.mode is Mode.HOLD
-    assert h.execute(DepthCommand(1.5), 1.0, est()) is None
+    assert h.execute(DepthCommand(1.5), 1.0, est(), snap(1.0)) is None
     assert h.mission is None and h.modes.depth_sp_m == 1.5
 
 
 def test_a_refused_command_leaves_the_mission_running() -> None:
     h, _ = helm()
-    h.execute(MissionStartCommand(MissionId.SQUARE), 0.0, est())
-    assert h.execute(DepthCommand(9.0), 1.0, est()) is NakReason.OUT_OF_RANGE
+    h.execute(MissionStartCommand(MissionId.SQUARE), 0.0, est(), snap())
+    assert h.execute(DepthCommand(9.0), 1.0, est(), snap(1.0)) is NakReason.OUT_OF_RANGE
     assert h.mission is not None
 
 
 def test_mission_needs_an_estimate_and_abort_without_one_stops_the_motors() -> None:
     h, _ = helm()
-    assert h.execute(MissionStartCommand(MissionId.CRAWL), 0.0, None) is NakReason.BUSY
-    h.execute(MissionStartCommand(MissionId.DESCEND_SCAN), 0.0, est())
-    assert h.execute(MissionAbortCommand(), 1.0, None) is None
+    assert h.execute(MissionStartCommand(MissionId.CRAWL), 0.0, None, snap()) is NakReason.BUSY
+    h.execute(MissionStartCommand(MissionId.DESCEND_SCAN), 0.0, est(), snap())
+    assert h.execute(MissionAbortCommand(), 1.0, None, snap(1.0)) is None
     assert h.mission is None and h.modes.mode is Mode.IDLE
     assert not math.isnan(h.modes.depth_sp_m)
 
 
 def test_mission_complete_is_noted_once() -> None:
     h, _ = helm()
-    h.execute(MissionStartCommand(MissionId.STRAIGHT), 0.0, est())
-    notes = [h.step(t, est()) and h.note for t in (1.0, 10.0, 80.0, 81.0)]
-    assert notes == ["", "", "mission complete", ""], notes
+    h.execute(MissionStartCommand(MissionId.STRAIGHT), 0.0, est(), snap())
+    notes = []
+    for t in (1.0, 10.0, 80.0, 81.0):
+        h.step(t, est(), snap(t))
+        notes.append(h.take_notes())
+    assert notes == [[], [], ["mission complete"], []], notes
     assert h.mode_code == 1  # HOLD once the straight run is over
 
 
 def test_zero_depth_only_near_the_surface() -> None:
     h, zeroed = helm()
-    assert h.execute(ZeroDepthCommand(), 0.0, est(depth_m=1.0)) is NakReason.NOT_AT_SURFACE
-    assert h.execute(ZeroDepthCommand(), 0.0, None) is NakReason.NOT_AT_SURFACE
+    assert h.execute(ZeroDepthCommand(), 0.0, est(1.0), snap()) is NakReason.NOT_AT_SURFACE
+    assert h.execute(ZeroDepthCommand(), 0.0, None, snap()) is NakReason.NOT_AT_SURFACE
     assert zeroed == []
-    assert h.execute(ZeroDepthCommand(), 0.0, est(depth_m=0.1)) is None and zeroed == [1]
+    assert h.execute(ZeroDepthCommand(), 0.0, est(0.1), snap()) is None and zeroed == [1]
     failing, _ = helm(zero_ok=False)
-    assert failing.execute(ZeroDepthCommand(), 0.0, est(0.1)) is NakReason.NOT_AT_SURFACE
+    assert failing.execute(ZeroDepthCommand(), 0.0, est(0.1), snap()) is NakReason.NOT_AT_SURFACE
 
 
 def test_camera_is_unsupported_and_hold_needs_an_estimate() -> None:
     h, _ = helm()
-    assert h.execute(CameraCommand(CameraAction.STILL), 0.0, est()) is NakReason.UNSUPPORTED
-    assert h.execute(HoldCommand(), 0.0, None) is NakReason.BUSY
+    camera = CameraCommand(CameraAction.STILL)
+    assert h.execute(camera, 0.0, est(), snap()) is NakReason.UNSUPPORTED
+    assert h.execute(HoldCommand(), 0.0, None, snap()) is NakReason.BUSY
     assert h.modes.mode is Mode.IDLE
+
+
+def test_leaving_idle_needs_the_prearm_checks() -> None:
+    h, _ = helm()
+    stale = snap(depth_age_s=3.0)
+    assert h.execute(DepthCommand(1.5), 0.0, est(), stale) is NakReason.PREARM_DEPTH
+    old_zero = snap(zero_age_s=7 * 3600.0)
+    assert h.execute(HoldCommand(), 0.0, est(), old_zero) is NakReason.PREARM_DEPTH_ZERO
+    wet = snap(hull_rh_pct=90.0)
+    gait = MotorsCommand.of({6: 0.5})
+    assert h.execute(gait, 0.0, est(), wet) is NakReason.PREARM_HULL
+    assert h.modes.mode is Mode.IDLE
+    assert h.execute(StopCommand(), 0.0, None, stale) is None, "want STOP always accepted"
+
+
+def test_a_leak_surfaces_refuses_dives_and_stays_until_cleared() -> None:
+    h = holding()
+    sp = h.step(1.0, est(), snap(1.0, hull_rh_pct=90.0))
+    assert [(f.kind, f.action) for f in h.firings] == [(FailsafeKind.LEAK, Action.SURFACE)]
+    assert (sp.mode, sp.depth_m, sp.heading_hold) == (Mode.SURFACE, CFG.surface_depth_m, False)
+    for cmd in (DepthCommand(2.0), AccelCommand(0.01, 0.0), HoldCommand(), HeadingCommand(5.0)):
+        got = h.execute(cmd, 2.0, est(), snap(2.0, hull_rh_pct=90.0))
+        assert got is NakReason.FAILSAFE_ACTIVE, f"{cmd}: want FAILSAFE_ACTIVE, got {got}"
+    clear = ClearCommand()
+    assert h.execute(clear, 3.0, est(), snap(3.0, hull_rh_pct=90.0)) is NakReason.FAILSAFE_ACTIVE
+    h.step(4.0, est(0.1), snap(4.0))
+    assert h.modes.mode is Mode.SURFACE, "want it latched while nobody cleared it"
+    assert h.execute(clear, 5.0, est(0.1), snap(5.0)) is None
+    assert h.execute(DepthCommand(1.0), 6.0, est(0.1), snap(6.0)) is None
+
+
+def test_the_operator_may_still_stop_the_motors_under_surface() -> None:
+    h = holding()
+    h.step(1.0, est(), snap(1.0, link_age_s=700.0))
+    assert h.execute(StopCommand(), 2.0, est(), snap(2.0, link_age_s=700.0)) is None
+    assert h.step(3.0, est(), snap(3.0, link_age_s=700.0)).mode is Mode.IDLE
+
+
+def test_a_failsafe_aborts_a_mission() -> None:
+    h, _ = helm()
+    h.execute(MissionStartCommand(MissionId.SQUARE), 0.0, est(), snap())
+    h.step(1.0, est(), snap(1.0, hull_temp_c=70.0))
+    sp = h.step(12.0, est(), snap(12.0, hull_temp_c=70.0))
+    assert h.mission is None and sp.mode is Mode.SURFACE
+    assert "mission aborted by a failsafe" in h.take_notes()
+
+
+def test_without_depth_it_surfaces_blind_for_a_bounded_time() -> None:
+    h = holding(2.0)
+    blind = est(2.0, depth_ok=False)
+    sp = h.step(1.0, blind, snap(1.0, depth_age_s=0.5))
+    assert sp.mode is Mode.HOLD, "want a short gap ridden through on the prediction"
+    sp = h.step(1.5, blind, snap(1.5, depth_age_s=1.0))
+    assert sp.mode is Mode.BLIND, f"want BLIND once depth_sensor_lost fired, got {sp.mode}"
+    end_s = 1.5 + CFG.blind_ascent_s
+    assert h.step(end_s - 0.05, blind, snap(end_s - 0.05, depth_age_s=9.0)).mode is Mode.BLIND
+    assert h.step(end_s, blind, snap(end_s, depth_age_s=9.0)).mode is Mode.IDLE
+
+
+def test_depth_back_during_a_blind_ascent_surfaces_with_depth_control() -> None:
+    h = holding(2.0)
+    h.step(1.0, est(2.0, depth_ok=False), snap(1.0, depth_age_s=1.0))
+    sp = h.step(30.0, est(1.2), snap(30.0))
+    assert (sp.mode, sp.depth_m) == (Mode.SURFACE, CFG.surface_depth_m)
+
+
+def test_imu_lost_keeps_depth_but_no_heading_or_planar_motion() -> None:
+    h = holding(1.5)
+    h.execute(AccelCommand(0.01, 0.0), 0.1, est(1.5), snap(0.1))
+    no_imu = est(1.5, heading_ok=False)
+    sp = h.step(2.0, no_imu, snap(2.0, imu_age_s=1.5))
+    assert (sp.mode, sp.depth_m, sp.heading_hold, sp.accel_x_mps2) == (Mode.HOLD, 1.5, False, 0.0)
+    assert h.execute(DepthCommand(1.0), 3.0, no_imu, snap(3.0, imu_age_s=2.5)) is None
+    refused = h.execute(AccelCommand(0.01, 0.0), 3.0, no_imu, snap(3.0, imu_age_s=2.5))
+    assert refused is NakReason.FAILSAFE_ACTIVE
+
+
+def test_endurance_hard_limit_stops_the_motors_for_good() -> None:
+    h = holding()
+    sp = h.step(3600.0, est(), snap(3600.0, armed_s=3600.0))
+    assert sp.mode is Mode.IDLE
+    assert h.execute(SurfaceCommand(), 3601.0, est(), snap(3601.0)) is NakReason.FAILSAFE_ACTIVE
+    assert h.step(3602.0, est(), snap(3602.0)).mode is Mode.IDLE
+
+
+def test_an_unclean_restart_fired_by_the_caller_surfaces() -> None:
+    h, _ = helm()
+    h.fire(FailsafeKind.UNCLEAN_RESTART, Action.SURFACE, "restarted at 1.80 m", 0.0)
+    sp = h.step(0.05, est(1.8), snap(0.05))
+    assert sp.mode is Mode.SURFACE and [f.kind for f in h.firings] == [
+        FailsafeKind.UNCLEAN_RESTART
+    ]

@@ -7,7 +7,6 @@ import pytest
 
 from zodiaq_fw.control.attitude import wrap_deg
 from zodiaq_fw.control.modes import (
-    SURFACE_DEPTH_SP_M,
     TURN_LEAD_DEG,
     Mode,
     ModeManager,
@@ -168,13 +167,6 @@ def test_accel_with_duration_expires() -> None:
     assert sp.mode is Mode.HOLD, f"want HOLD kept, got {sp.mode}"
 
 
-def test_accel_without_duration_lasts() -> None:
-    modes = _holding()
-    modes.apply(AccelCommand(0.03, 0.0), 0.0, 1.2, 40.0)
-    sp = modes.setpoints(1e6, 40.0)
-    assert sp.accel_x_mps2 == 0.03, f"want accel kept, got {sp.accel_x_mps2}"
-
-
 @pytest.mark.parametrize("turn_deg", [720.0, -720.0, 450.0])
 def test_long_rotation_follows_the_heading_and_stops(turn_deg: float) -> None:
     start = 30.0
@@ -234,18 +226,57 @@ def test_stop_goes_idle_and_clears_motion() -> None:
 
 @pytest.mark.parametrize("from_hold", [False, True])
 def test_surface(from_hold: bool) -> None:
-    modes = ModeManager(LIMITS)
+    modes = ModeManager(LIMITS, surface_depth_m=0.1)
     if from_hold:
         modes = _holding(1.5, 123.0)
         modes.apply(AccelCommand(0.02, 0.0), 0.0, 1.5, 123.0)
     assert modes.apply(SurfaceCommand(), 1.0, 1.5, 123.0) is None
     sp = modes.setpoints(1.0, 123.0)
     assert sp.mode is Mode.SURFACE, f"want SURFACE, got {sp.mode}"
-    assert sp.depth_m == SURFACE_DEPTH_SP_M < 0.0, (
-        f"want a depth setpoint above water, got {sp.depth_m}"
-    )
-    assert sp.heading_deg == 123.0, f"want heading held at 123, got {sp.heading_deg}"
+    # The cascade's speed limit makes the rise; the setpoint is the depth held at the top.
+    assert sp.depth_m == 0.1, f"want the surface depth 0.1 m, got {sp.depth_m}"
+    assert not sp.heading_hold, "want heading free while surfacing"
     assert (sp.accel_x_mps2, sp.accel_y_mps2) == (0.0, 0.0), f"want no planar accel, got {sp}"
+
+
+def test_hold_after_surface_holds_where_the_robot_is() -> None:
+    modes = _holding(1.5, 123.0)
+    modes.apply(SurfaceCommand(), 1.0, 1.5, 123.0)
+    assert modes.apply(HeadingCommand(90.0), 5.0, 0.8, 120.0) is None
+    sp = modes.setpoints(5.0, 120.0)
+    assert (sp.mode, sp.depth_m, sp.heading_deg) == (Mode.HOLD, 0.8, 90.0), sp
+
+
+def test_accel_without_duration_ends_after_max_accel_s() -> None:
+    modes = ModeManager(LIMITS, max_accel_s=120.0)
+    modes.apply(HoldCommand(), 0.0, 1.0, 0.0)
+    modes.apply(AccelCommand(0.02, 0.0), 10.0, 1.0, 0.0)
+    assert modes.setpoints(129.9, 0.0).accel_x_mps2 == 0.02
+    sp = modes.setpoints(130.0, 0.0)
+    assert (sp.accel_x_mps2, sp.mode) == (0.0, Mode.HOLD), sp
+    assert "max_accel_s" in modes.note
+
+
+def test_direct_ends_after_max_direct_s_unless_renewed() -> None:
+    modes = ModeManager(LIMITS, max_direct_s=120.0)
+    modes.apply(MotorsCommand.of({6: 0.5}), 0.0, math.nan, math.nan)
+    modes.apply(MotorsCommand.of({6: 0.5}), 100.0, math.nan, math.nan)  # renewed
+    assert modes.setpoints(219.9, None).mode is Mode.DIRECT
+    sp = modes.setpoints(220.0, None)
+    assert (sp.mode, sp.direct_throttles) == (Mode.IDLE, ZEROS), sp
+
+
+def test_no_depth_setpoint_is_deeper_than_the_limit() -> None:
+    modes = _holding(3.0, 10.0)  # started below max_depth_m (2.5 m)
+    assert modes.setpoints(1.0, 10.0).depth_m == 2.5
+
+
+def test_depth_needs_no_heading() -> None:
+    modes = _holding(1.0, 10.0)
+    assert modes.apply(DepthCommand(1.5), 1.0, 1.0, math.nan) is None
+    assert modes.apply(HeadingCommand(20.0), 1.0, 1.0, math.nan) is NakReason.BUSY
+    sp = modes.setpoints(1.0, None)
+    assert (sp.depth_m, sp.heading_deg) == (1.5, 10.0), sp
 
 
 def test_motors_direct() -> None:

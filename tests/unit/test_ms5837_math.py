@@ -3,7 +3,7 @@
 import pytest
 
 from zodiaq_fw.drivers.ms5837 import MS5837, compensate, conversion_time_s, crc4
-from zodiaq_fw.errors import ConfigError, SensorReadError
+from zodiaq_fw.errors import ConfigError
 
 # MS5837-30BA datasheet example (hardware.md section 3): 3999.8 mbar, 19.81 C.
 PROM_30BA = (0x9340, 34982, 36352, 20328, 22354, 26646, 26146)  # C0: CRC 0x9, version 0x1A
@@ -162,17 +162,6 @@ def test_conversion_times_are_datasheet_maxima() -> None:
     assert MS5837(bus=FakeUntouchedBus(), osr=8192).conversion_time_s == pytest.approx(18.08e-3)
     with pytest.raises(ConfigError, match="osr"):
         conversion_time_s(300)
-
-
-def test_depth_from_surface_pressure() -> None:
-    sensor = MS5837(bus=FakeUntouchedBus(), fluid_density_kgm3=1029.0, gravity_mps2=9.81)
-    with pytest.raises(SensorReadError, match="surface pressure"):
-        sensor.depth_m(110_000.0)
-    sensor.set_surface_pressure(101_000.0)
-    depth_m = sensor.depth_m(101_000.0 + 1029.0 * 9.81 * 2.5)
-    assert depth_m == pytest.approx(2.5, abs=1e-9), f"want 2.5 m, got {depth_m}"
-    with pytest.raises(ValueError):
-        sensor.set_surface_pressure(float("nan"))
 
 
 def test_constructor_rejects_bad_config_naming_the_part() -> None:

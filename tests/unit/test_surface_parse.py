@@ -11,6 +11,7 @@ from zodiaq_fw.link.commands import (
     AccelCommand,
     CameraAction,
     CameraCommand,
+    ClearCommand,
     Command,
     CommandLimits,
     DepthCommand,
@@ -46,6 +47,7 @@ GOOD = [
     ("stop", StopCommand()),
     ("surface", SurfaceCommand()),
     ("zero-depth", ZeroDepthCommand()),
+    ("clear", ClearCommand()),
     ("depth 1.5", DepthCommand(1.5)),
     ("depth 0", DepthCommand(0.0)),
     ("  DEPTH   2e0 ", DepthCommand(2.0)),
@@ -205,19 +207,22 @@ def test_format_exchange_ack() -> None:
 
 
 def test_format_exchange_nak_unknown_values_and_failsafes() -> None:
-    status = frames.Status(depth_m=None, heading_deg=None, mode=9, failsafes=0x5, supply_v=None)
+    status = frames.Status(
+        depth_m=None, heading_deg=None, mode=9, failsafes=0x8005, supply_v=None
+    )
     reply = frames.Reply(7, False, NakReason.NOT_AT_SURFACE, status)
     ex = Exchange(ZeroDepthCommand(), 7, reply, 3, None, 12.04)
     want = (
         "seq 7 zero-depth -> NAK NOT_AT_SURFACE | depth unknown heading unknown mode 9 "
-        "failsafes 0x0005 supply unknown | range unknown | 3 attempts, 12.0 s"
+        "failsafes leak,max_depth,0x8000 supply unknown | range unknown | 3 attempts, 12.0 s"
     )
     got = format_exchange(ex)
     assert got == want, f"want {want!r}, got {got!r}"
 
 
 @pytest.mark.parametrize(
-    ("mode", "name"), [(0, "IDLE"), (1, "HOLD"), (2, "SURFACE"), (3, "DIRECT"), (4, "MISSION")]
+    ("mode", "name"),
+    [(0, "IDLE"), (1, "HOLD"), (2, "SURFACE"), (3, "DIRECT"), (4, "MISSION"), (5, "BLIND")],
 )
 def test_format_exchange_mode_names(mode: int, name: str) -> None:
     # 359.99 deg shows as 0.0 deg, as a compass would, not as 360.0.

@@ -1,5 +1,9 @@
 """State estimation for the two closed loops: depth and vertical speed, heading and yaw rate.
 
+The Estimator owns everything between raw samples and the Estimate the pilot and the safety rules
+read: the depth zero, the plausibility checks that tell a lying sensor from a silent one, tilt,
+hard-iron correction and the two filters.
+
 Depth: a Kalman filter on the pressure depth, driven by the commanded vertical acceleration as a
 known input, with a bias state for what that input does not explain. Heading: the gyro integrates
 yaw rate between magnetometer fixes, and a fixed-gain correction pulls the estimate to the
@@ -11,10 +15,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
-from zodiaq_fw.control.attitude import wrap_deg
+from zodiaq_fw.control.attitude import (
+    tilt_compensated_heading_deg,
+    tilt_from_accel,
+    wrap_deg,
+)
 
 
 @dataclass
@@ -108,3 +117,222 @@ def yaw_rate_from_gyro(gyro_radps: np.ndarray, roll_rad: float, pitch_rad: float
     """Euler yaw rate (rad/s) from body rates: (q sin r + w cos r) / cos p."""
     _, q, r = (float(v) for v in gyro_radps)
     return (q * math.sin(roll_rad) + r * math.cos(roll_rad)) / max(math.cos(pitch_rad), 0.1)
+
+
+# -- plausibility: catch a lying part, not only a silent one ----------------------------------
+ADC_RAIL = (0, (1 << 24) - 1)  # MS5837 ADC values no real conversion gives
+DEPTH_MIN_M = -0.5  # above the water: a sensor reading this is lying
+DEPTH_BEYOND_LIMIT_M = 5.0  # deeper than max_depth_m by this: lying
+# The robot moves well below this (full-cap heave ~0.04 m/s, a 0.5 N push ~0.1 m/s), so a jump
+# faster than this between valid samples is the sensor, not the robot.
+MAX_DEPTH_RATE_MPS = 0.25
+DEPTH_JUMP_MARGIN_M = 0.05  # plus this, for noise (25 sigma of one sample)
+DEPTH_FROZEN_S = 2.0  # raw D1 and D2 both unchanged this long: a stuck converter
+G_MPS2 = 9.80665
+ACCEL_TOLERANCE_MPS2 = 3.0  # |accel| this far from g is not a slow robot
+MAG_RANGE_UT = (15.0, 80.0)  # the Earth's field anywhere, after hard-iron removal
+IMU_FROZEN_S = 1.0  # every raw axis unchanged this long: a stuck chip
+
+
+@dataclass(frozen=True)
+class DepthReading:
+    """One MS5837 measurement: compensated pressure (Pa), temperature (C), raw D1 and D2."""
+
+    pressure_pa: float
+    temperature_c: float
+    d1: int
+    d2: int
+
+
+class ImuSample(Protocol):
+    """One IMU reading in the body frame (drivers/bno055.py ImuReading is one)."""
+
+    @property
+    def accel_mps2(self) -> tuple[float, float, float]: ...
+    @property
+    def mag_ut(self) -> tuple[float, float, float]: ...
+    @property
+    def gyro_radps(self) -> tuple[float, float, float]: ...
+    @property
+    def euler_deg(self) -> tuple[float, float, float] | None: ...
+
+
+@dataclass(frozen=True)
+class EstimatorParams:
+    accel_noise_mps2: float
+    bias_walk_mps2: float
+    depth_noise_m: float
+    mag_gain: float
+    water_pa_per_m: float  # rho g
+    max_depth_m: float  # the safety limit; readings far beyond it are implausible
+    fresh_s: float  # a sample older than this is stale for control
+    heading_source: str = "magnetometer"  # or "fusion" (the chip's euler heading)
+    declination_deg: float = 0.0
+    hard_iron_ut: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    zero_samples: int = 20  # pressures averaged for a ZERO_DEPTH command
+
+
+@dataclass(frozen=True)
+class Estimate:
+    depth_m: float
+    vz_mps: float  # down positive
+    heading_deg: float
+    yaw_rate_radps: float  # CCW about +z
+    roll_rad: float
+    pitch_rad: float
+    depth_ok: bool = True  # a valid depth sample within fresh_s
+    heading_ok: bool = True  # a valid IMU sample within fresh_s
+
+
+@dataclass
+class _Freeze:
+    """How long a raw value has stayed exactly the same."""
+
+    value: object = None
+    since_s: float = 0.0
+
+    def unchanged_for(self, value: object, t_s: float) -> float:
+        if value != self.value:
+            self.value, self.since_s = value, t_s
+        return t_s - self.since_s
+
+
+class Estimator:
+    """Fuses depth and IMU samples into an Estimate; rejects implausible samples with a reason.
+
+    Pure: times come as arguments (loop time, s). Depth is relative to the zero set with
+    `set_zero` (Pa). Samples are checked on arrival; only valid ones reach the filters and count
+    as "valid" for the ages the safety rules read.
+    """
+
+    def __init__(self, params: EstimatorParams) -> None:
+        self.p = params
+        self.depth_filter = DepthFilter(
+            params.accel_noise_mps2, params.bias_walk_mps2, params.depth_noise_m
+        )
+        self.heading_filter = HeadingFilter(params.mag_gain)
+        self.zero_pa: float | None = None
+        self.roll_rad = 0.0
+        self.pitch_rad = 0.0
+        self.depth_valid_s = -math.inf
+        self.imu_valid_s = -math.inf
+        self._last_depth: tuple[float, float] | None = None  # (t_s, depth_m) of the last valid
+        self._depth_freeze = _Freeze()
+        self._imu_freeze = _Freeze()
+        self._pressures: list[float] = []
+        self._pending_depths: list[float] = []
+        self._pending_imu: ImuSample | None = None
+
+    # -- inputs ----------------------------------------------------------------------------
+    def set_zero(self, pressure_pa: float) -> None:
+        """Take pressure_pa as depth 0; the depth filter restarts from the next sample."""
+        if not (math.isfinite(pressure_pa) and pressure_pa > 0.0):
+            raise ValueError(f"zero pressure {pressure_pa!r} Pa must be finite and > 0")
+        self.zero_pa = pressure_pa
+        self.depth_filter.x = None
+        self._last_depth = None
+
+    def depth_of(self, pressure_pa: float) -> float:
+        assert self.zero_pa is not None, "set_zero first"
+        return (pressure_pa - self.zero_pa) / self.p.water_pa_per_m
+
+    def add_depth(self, r: DepthReading, t_s: float) -> str:
+        """Check and queue one depth reading taken at t_s; returns why it is invalid ("" if ok)."""
+        reason = self._check_depth(r, t_s)
+        if reason:
+            return reason
+        depth_m = self.depth_of(r.pressure_pa)
+        self._last_depth = (t_s, depth_m)
+        self.depth_valid_s = t_s
+        self._pending_depths.append(depth_m)
+        self._pressures = [*self._pressures[-(self.p.zero_samples - 1) :], r.pressure_pa]
+        return ""
+
+    def add_imu(self, s: ImuSample, t_s: float) -> str:
+        """Check and queue one IMU sample taken at t_s; returns why it is invalid ("" if ok)."""
+        reason = self._check_imu(s, t_s)
+        if reason:
+            return reason
+        self.imu_valid_s = t_s
+        self._pending_imu = s
+        return ""
+
+    def recent_surface_pressure(self) -> float | None:
+        """Mean of the last zero_samples valid pressures (Pa), for a ZERO_DEPTH command."""
+        return sum(self._pressures) / len(self._pressures) if self._pressures else None
+
+    # -- output ----------------------------------------------------------------------------
+    def step(self, now_s: float, dt_s: float, vert_accel_mps2: float) -> Estimate | None:
+        """Advance the filters to now_s; None until depth and heading have both been seen."""
+        self.depth_filter.predict(dt_s, vert_accel_mps2)
+        # Samples since the last tick are fused one by one (the depth sensor runs faster than
+        # the tick); their time offsets within one tick are below the filters' resolution.
+        for depth_m in self._pending_depths:
+            self.depth_filter.update(depth_m)
+        self._pending_depths = []
+        imu, self._pending_imu = self._pending_imu, None
+        if imu is not None:
+            self.roll_rad, self.pitch_rad = tilt_from_accel(np.array(imu.accel_mps2))
+            rate = yaw_rate_from_gyro(np.array(imu.gyro_radps), self.roll_rad, self.pitch_rad)
+            self.heading_filter.predict(dt_s, rate)
+            self.heading_filter.update(self._measured_heading(imu))
+        else:
+            self.heading_filter.predict(dt_s, self.heading_filter.yaw_rate_radps)
+        heading_deg = self.heading_filter.heading_deg
+        if not self.depth_filter.ready or heading_deg is None:
+            return None
+        return Estimate(
+            depth_m=self.depth_filter.depth_m,
+            vz_mps=self.depth_filter.vz_mps,
+            heading_deg=heading_deg,
+            yaw_rate_radps=self.heading_filter.yaw_rate_radps,
+            roll_rad=self.roll_rad,
+            pitch_rad=self.pitch_rad,
+            depth_ok=now_s - self.depth_valid_s <= self.p.fresh_s,
+            heading_ok=now_s - self.imu_valid_s <= self.p.fresh_s,
+        )
+
+    # -- checks ----------------------------------------------------------------------------
+    def _check_depth(self, r: DepthReading, t_s: float) -> str:
+        if r.d1 in ADC_RAIL or r.d2 in ADC_RAIL:
+            return f"ADC at its rail (D1 {r.d1:#08x}, D2 {r.d2:#08x})"
+        frozen_s = self._depth_freeze.unchanged_for((r.d1, r.d2), t_s)
+        if frozen_s >= DEPTH_FROZEN_S:
+            return f"raw D1 and D2 unchanged for {frozen_s:.1f} s"
+        if self.zero_pa is None:
+            return "no depth zero"
+        depth_m = self.depth_of(r.pressure_pa)
+        deepest_m = self.p.max_depth_m + DEPTH_BEYOND_LIMIT_M
+        if not (math.isfinite(depth_m) and DEPTH_MIN_M <= depth_m <= deepest_m):
+            return f"depth {depth_m:.2f} m outside {DEPTH_MIN_M} .. {deepest_m:.1f} m"
+        if self._last_depth is not None:
+            t0_s, d0_m = self._last_depth
+            allowed_m = MAX_DEPTH_RATE_MPS * max(t_s - t0_s, 0.0) + DEPTH_JUMP_MARGIN_M
+            if abs(depth_m - d0_m) > allowed_m:
+                return (
+                    f"depth jumped {depth_m - d0_m:+.2f} m in {t_s - t0_s:.2f} s "
+                    f"(the robot moves < {MAX_DEPTH_RATE_MPS} m/s)"
+                )
+        return ""
+
+    def _check_imu(self, s: ImuSample, t_s: float) -> str:
+        accel = math.sqrt(sum(a * a for a in s.accel_mps2))
+        if abs(accel - G_MPS2) > ACCEL_TOLERANCE_MPS2:
+            return f"accelerometer magnitude {accel:.2f} m/s^2, want g +- {ACCEL_TOLERANCE_MPS2}"
+        mag = np.array(s.mag_ut) - np.array(self.p.hard_iron_ut)
+        field_ut = float(np.linalg.norm(mag))
+        lo, hi = MAG_RANGE_UT
+        if not lo <= field_ut <= hi:
+            return f"magnetometer magnitude {field_ut:.1f} uT outside {lo:.0f}..{hi:.0f} uT"
+        frozen_s = self._imu_freeze.unchanged_for((s.accel_mps2, s.mag_ut, s.gyro_radps), t_s)
+        if frozen_s >= IMU_FROZEN_S:
+            return f"raw IMU data unchanged for {frozen_s:.1f} s"
+        return ""
+
+    def _measured_heading(self, s: ImuSample) -> float:
+        if self.p.heading_source == "fusion" and s.euler_deg is not None:
+            return (s.euler_deg[0] + self.p.declination_deg) % 360.0
+        mag = np.array(s.mag_ut) - np.array(self.p.hard_iron_ut)
+        return tilt_compensated_heading_deg(
+            mag, self.roll_rad, self.pitch_rad, self.p.declination_deg
+        )

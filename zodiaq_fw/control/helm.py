@@ -1,30 +1,40 @@
-"""The helm: who decides what the robot does, operator commands and stored missions, as setpoints.
+"""The helm: who decides what the robot does (failsafes, operator commands, stored missions).
 
-Pure: the time and the estimate come as arguments. A command is either refused (with the NAK
-reason, and nothing changes) or carried out; ZERO_DEPTH is the one command with an effect outside
-the setpoints (the sensor's zero), which the helm asks of its caller through `zero_depth`.
-This is where failsafes will take the helm from the operator.
+Pure: the time, the estimate and the safety snapshot come as arguments. Failsafes come first:
+each tick the safety rules (control/safety.py) run on the snapshot, and the strongest latched
+action overrides the operator and any mission. A command is either refused (with the NAK
+reason, and nothing changes) or carried out; leaving IDLE needs the pre-arm checks. ZERO_DEPTH is
+the one command with an effect outside the setpoints (the sensor's zero), which the helm asks of
+its caller through `zero_depth`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+from zodiaq_fw.config import SafetyConfig
+from zodiaq_fw.control.estimation import Estimate
 from zodiaq_fw.control.missions import Mission, build_mission
 from zodiaq_fw.control.modes import MOTION_COMMANDS, Mode, ModeManager, Setpoints
-from zodiaq_fw.control.pilot import Estimate
+from zodiaq_fw.control.safety import Action, FailsafeKind, Firing, Safety, Snapshot, prearm
 from zodiaq_fw.link.commands import (
+    AccelCommand,
     CameraCommand,
+    ClearCommand,
     Command,
     CommandLimits,
+    HeadingCommand,
     HoldCommand,
     MissionAbortCommand,
     MissionStartCommand,
     NakReason,
+    RotateCommand,
     StatusCommand,
     StopCommand,
+    SurfaceCommand,
     ZeroDepthCommand,
     validate,
 )
@@ -32,66 +42,170 @@ from zodiaq_fw.link.commands import (
 # Zeroing the depth sensor is allowed only this close to the surface (m, by the current zero).
 ZERO_DEPTH_MAX_M = 0.3
 # Mode numbers in the acoustic status (link/frames.py Status.mode).
-MODE_CODES = {Mode.IDLE: 0, Mode.HOLD: 1, Mode.SURFACE: 2, Mode.DIRECT: 3}
+MODE_CODES = {Mode.IDLE: 0, Mode.HOLD: 1, Mode.SURFACE: 2, Mode.DIRECT: 3, Mode.BLIND: 5}
 MISSION_MODE_CODE = 4
+# What the operator may still command under each failsafe action (the failsafe has the helm).
+_ALLOWED_UNDER = {
+    Action.MOTORS_OFF: (StopCommand,),
+    Action.SURFACE: (StopCommand, SurfaceCommand),
+    Action.NO_HEADING: tuple(
+        c
+        for c in MOTION_COMMANDS
+        if c not in (HeadingCommand, RotateCommand, AccelCommand, HoldCommand)
+    ),
+}
 
 
 @dataclass
 class Helm:
     limits: CommandLimits
+    safety_cfg: SafetyConfig
     zero_depth: Callable[[], bool]  # re-zero the depth sensor now; False if it cannot
     modes: ModeManager = field(init=False)
+    safety: Safety = field(init=False)
     mission: Mission | None = None
-    note: str = ""  # what the last step decided on its own (mission complete), for the log
+    notes: list[str] = field(default_factory=list)  # what this tick decided on its own (the log)
+    firings: list[Firing] = field(default_factory=list)  # failsafes that fired this tick
+    armed_since_s: float | None = None  # when the robot last left IDLE
+    _blind_since_s: float | None = None
+    _pending: list[Firing] = field(default_factory=list)
 
     def __post_init__(self) -> None:
-        self.modes = ModeManager(self.limits)
+        c = self.safety_cfg
+        self.modes = ModeManager(
+            self.limits,
+            surface_depth_m=c.surface_depth_m,
+            max_accel_s=c.max_accel_s,
+            max_direct_s=c.max_direct_s,
+        )
+        self.safety = Safety(c)
 
     @property
     def mode_code(self) -> int:
-        return MISSION_MODE_CODE if self.mission is not None else MODE_CODES[self.modes.mode]
+        """The mode as the status reply reports it."""
+        if self.mission is not None:
+            return MISSION_MODE_CODE
+        blind = self._blind_since_s is not None and self.modes.mode is not Mode.IDLE
+        return MODE_CODES[Mode.BLIND if blind else self.modes.mode]
 
-    def execute(self, cmd: Command, now_s: float, est: Estimate | None) -> NakReason | None:
+    def armed_s(self, now_s: float) -> float | None:
+        """Seconds since leaving IDLE (None while IDLE)."""
+        return None if self.armed_since_s is None else now_s - self.armed_since_s
+
+    def execute(
+        self, cmd: Command, now_s: float, est: Estimate | None, snap: Snapshot
+    ) -> NakReason | None:
         """Carry out one command; returns the refusal reason (then nothing changed)."""
         match cmd:
             case StatusCommand():
                 return None
+            case ClearCommand():
+                cleared, kept = self.safety.clear(snap)
+                if cleared:
+                    names = ", ".join(k.label for k in cleared)
+                    self.notes.append(f"failsafes cleared by the operator: {names}")
+                return NakReason.FAILSAFE_ACTIVE if kept else None
             case CameraCommand():
                 return NakReason.UNSUPPORTED  # no camera driver yet
-            case MissionStartCommand(mission=mission):
-                if (reason := validate(cmd, self.limits)) is not None:
-                    return reason
-                if est is None:
-                    return NakReason.BUSY  # a mission starts from known depth and heading
-                self.mission = build_mission(mission)
-                self.step(now_s, est)
+            case ZeroDepthCommand():
+                if est is None or abs(est.depth_m) > ZERO_DEPTH_MAX_M or not self.zero_depth():
+                    return NakReason.NOT_AT_SURFACE
+                return None
             case MissionAbortCommand():
                 if self.mission is not None:
                     self.mission = None
                     # Hold where it is; with nothing known to hold, motors off.
                     self._motion(HoldCommand() if est else StopCommand(), now_s, est)
-            case ZeroDepthCommand():
-                if est is None or abs(est.depth_m) > ZERO_DEPTH_MAX_M or not self.zero_depth():
-                    return NakReason.NOT_AT_SURFACE
-            case _:
-                reason = self._motion(cmd, now_s, est)
-                if reason is None:
-                    self.mission = None  # an operator's motion command overrides a mission
+                return None
+        action = self.safety.action
+        if action is not Action.NONE and action in _ALLOWED_UNDER:
+            if not isinstance(cmd, _ALLOWED_UNDER[action]):
+                return NakReason.FAILSAFE_ACTIVE
+        if self.modes.mode is Mode.IDLE and not isinstance(cmd, (StopCommand, SurfaceCommand)):
+            if (reason := validate(cmd, self.limits)) is not None:
                 return reason
-        return None
+            if (reason := prearm(snap, self.safety_cfg)) is not None:
+                return reason
+        if isinstance(cmd, MissionStartCommand):
+            if (reason := validate(cmd, self.limits)) is not None:
+                return reason
+            if est is None:
+                return NakReason.BUSY  # a mission starts from known depth and heading
+            self.mission = build_mission(cmd.mission)
+            self.step(now_s, est, snap)
+            return None
+        reason = self._motion(cmd, now_s, est)
+        if reason is None:
+            self.mission = None  # an operator's motion command overrides a mission
+        return reason
 
-    def step(self, now_s: float, est: Estimate | None) -> Setpoints:
-        """Advance a running mission, then the setpoints for this tick."""
-        self.note = ""
+    def step(self, now_s: float, est: Estimate | None, snap: Snapshot) -> Setpoints:
+        """Failsafes, then a running mission, then the setpoints for this tick."""
+        self.firings = [*self._pending, *self.safety.update(snap)]
+        self._pending = []
+        action = self.safety.action
+        if self.firings and self.mission is not None:
+            self.mission = None
+            self.notes.append("mission aborted by a failsafe")
+        heading_ok = est is not None and est.heading_ok
+        if action is Action.MOTORS_OFF:
+            self.modes.idle()
+        elif any(f.action is Action.SURFACE for f in self.firings):
+            # On firing only: the operator may still STOP the motors afterwards.
+            self.modes.surface(est.heading_deg if est is not None else math.nan)
+        if action is Action.NO_HEADING or not heading_ok:
+            self.modes.drop_heading()
         if self.mission is not None and est is not None:
             for cmd in self.mission.step(now_s, est.depth_m, est.vz_mps, self.limits.max_depth_m):
                 self._motion(cmd, now_s, est)
             if self.mission.done:
-                self.mission, self.note = None, "mission complete"
-        return self.modes.setpoints(now_s, est.heading_deg if est else None)
+                self.mission = None
+                self.notes.append("mission complete")
+        sp = self.modes.setpoints(now_s, est.heading_deg if heading_ok and est else None)
+        if self.modes.note:
+            self.notes.append(self.modes.note)
+        sp = self._blind(now_s, est, sp)
+        if not heading_ok or action is Action.NO_HEADING:
+            sp = dataclasses.replace(sp, heading_hold=False)
+        if sp.mode is Mode.IDLE:
+            self.armed_since_s = None
+        elif self.armed_since_s is None:
+            self.armed_since_s = now_s
+        return sp
+
+    def fire(self, kind: FailsafeKind, action: Action, cause: str, now_s: float) -> None:
+        """Latch a failsafe decided by the caller (an unclean restart); acted on next step."""
+        firing = self.safety.fire(kind, action, cause, now_s)
+        if firing is not None:
+            self._pending.append(firing)
+
+    def take_notes(self) -> list[str]:
+        """What the helm decided on its own since the last call (for the event log)."""
+        notes, self.notes = self.notes, []
+        return notes
+
+    def _blind(self, now_s: float, est: Estimate | None, sp: Setpoints) -> Setpoints:
+        """Closed-loop modes with no valid depth: surface on a fixed thrust, for a bounded time."""
+        needs_depth = sp.mode in (Mode.HOLD, Mode.SURFACE)
+        if not needs_depth or (est is not None and est.depth_ok):
+            self._blind_since_s = None
+            return sp
+        if self.safety.action < Action.SURFACE:
+            return sp  # within sensor_lost_s: ride through on the filter's prediction
+        if self._blind_since_s is None:
+            self._blind_since_s = now_s
+            self.notes.append("surfacing without depth: fixed upward thrust")
+        if now_s - self._blind_since_s < self.safety_cfg.blind_ascent_s:
+            return dataclasses.replace(sp, mode=Mode.BLIND, heading_hold=False)
+        self.modes.idle()
+        self.notes.append("blind ascent ended after safety.blind_ascent_s: motors off")
+        return self.modes.setpoints(now_s, None)
 
     def _motion(self, cmd: Command, now_s: float, est: Estimate | None) -> NakReason | None:
         assert isinstance(cmd, MOTION_COMMANDS), cmd
         depth_m = est.depth_m if est else math.nan
-        heading_deg = est.heading_deg if est else math.nan
+        heading_deg = est.heading_deg if est and est.heading_ok else math.nan
+        if isinstance(cmd, SurfaceCommand) and est is not None:
+            self.modes.surface(heading_deg)  # surfacing needs depth only
+            return None
         return self.modes.apply(cmd, now_s, depth_m, heading_deg)

@@ -1,8 +1,12 @@
 """The mode machine that turns operator commands into setpoints.
 
 Modes: IDLE (motors off), HOLD (closed-loop depth and heading, open-loop planar acceleration in the
-mission frame), SURFACE (HOLD heading, full climb), DIRECT (per-motor throttles, e.g. the paper's
-crawling gait). The mission frame is the world turned to the heading held when HOLD was entered
+mission frame), SURFACE (rise at no more than the depth speed limit to surface_depth_m and hold it
+with depth control only: heading free, no planar motion), DIRECT (per-motor throttles, e.g. the
+paper's crawling gait), BLIND (set by the helm only: surfacing with no valid depth, a fixed
+upward thrust). Motion does not run unbounded: an accel without a duration ends after
+max_accel_s, DIRECT after max_direct_s unless renewed, and no depth setpoint is deeper than
+the depth limit. The mission frame is the world turned to the heading held when HOLD was entered
 from another mode (model.md section 5: "directions of motion are determined by the initial
 orientation"). A refused command changes nothing.
 """
@@ -30,8 +34,6 @@ from zodiaq_fw.link.commands import (
     validate,
 )
 
-# Depth setpoint while surfacing: above the water, so the climb never eases off on the way up.
-SURFACE_DEPTH_SP_M = -0.5
 # While a long rotation runs, the heading setpoint leads the robot by at most this much.
 TURN_LEAD_DEG = 60.0
 
@@ -41,6 +43,7 @@ class Mode(StrEnum):
     HOLD = "HOLD"
     SURFACE = "SURFACE"
     DIRECT = "DIRECT"
+    BLIND = "BLIND"
 
 
 # The commands this machine acts on (the link's command objects: one vocabulary end to end).
@@ -66,6 +69,7 @@ class Setpoints:
     accel_y_mps2: float
     mission_heading_deg: float
     direct_throttles: tuple[float, ...]
+    heading_hold: bool = True  # False: no heading control and no planar motion (depth only)
 
 
 @dataclass
@@ -73,6 +77,9 @@ class ModeManager:
     """State machine from commands to setpoints. Pure: time and estimates come as arguments."""
 
     limits: CommandLimits
+    surface_depth_m: float = 0.1  # SURFACE holds this depth (m)
+    max_accel_s: float = 120.0  # an accel without a duration ends after this (s)
+    max_direct_s: float = 120.0  # DIRECT throttles end after this unless renewed (s)
     mode: Mode = Mode.IDLE
     depth_sp_m: float = 0.0
     heading_sp_deg: float = 0.0
@@ -80,7 +87,9 @@ class ModeManager:
     accel_xy_mps2: tuple[float, float] = (0.0, 0.0)
     accel_until_s: float | None = None
     direct: tuple[float, ...] = field(default=(0.0,) * N_MOTORS)
+    direct_until_s: float = 0.0
     turn_remaining_deg: float = 0.0
+    note: str = ""  # what the last setpoints() call ended on its own (a timeout), for the log
     _last_heading_deg: float | None = None
 
     def apply(
@@ -90,9 +99,12 @@ class ModeManager:
         reason = validate(cmd, self.limits)
         if reason is not None:
             return reason
-        needs_estimate = not isinstance(cmd, (StopCommand, MotorsCommand))
-        if needs_estimate and not (math.isfinite(depth_m) and math.isfinite(heading_deg)):
-            return NakReason.BUSY  # depth and heading not known yet: nothing to hold
+        needs_depth = not isinstance(cmd, (StopCommand, MotorsCommand))
+        needs_heading = isinstance(cmd, (HoldCommand, HeadingCommand, RotateCommand, AccelCommand))
+        if (needs_depth and not math.isfinite(depth_m)) or (
+            needs_heading and not math.isfinite(heading_deg)
+        ):
+            return NakReason.BUSY  # not known (yet): nothing to hold
         match cmd:
             case HoldCommand():
                 self._enter_hold(depth_m, heading_deg)
@@ -113,24 +125,42 @@ class ModeManager:
             case AccelCommand(x_mps2=x, y_mps2=y, duration_s=t):
                 self._enter_hold(depth_m, heading_deg)
                 self.accel_xy_mps2 = (x, y)
-                self.accel_until_s = None if t is None else now_s + t
+                self.accel_until_s = now_s + (self.max_accel_s if t is None else t)
             case StopCommand():
-                self.mode = Mode.IDLE
-                self.accel_xy_mps2, self.turn_remaining_deg = (0.0, 0.0), 0.0
+                self.idle()
             case SurfaceCommand():
-                self._enter_hold(depth_m, heading_deg)
-                self.mode = Mode.SURFACE
-                self.accel_xy_mps2, self.turn_remaining_deg = (0.0, 0.0), 0.0
+                self.surface(heading_deg)
             case MotorsCommand(throttles=thr):
                 self.mode = Mode.DIRECT
                 self.direct = tuple(float(t) for t in thr)
+                self.direct_until_s = now_s + self.max_direct_s
         return None
 
+    def surface(self, heading_deg: float) -> None:
+        """Enter SURFACE (also the failsafes' way up): needs depth only."""
+        if self.mode is not Mode.SURFACE:
+            self.mission_heading_deg = self.heading_sp_deg = (
+                heading_deg % 360.0 if math.isfinite(heading_deg) else self.heading_sp_deg
+            )
+        self.mode = Mode.SURFACE
+        self.accel_xy_mps2, self.accel_until_s = (0.0, 0.0), None
+        self.turn_remaining_deg = 0.0
+
+    def idle(self) -> None:
+        """Motors off (STOP, or a failsafe's MOTORS_OFF)."""
+        self.mode = Mode.IDLE
+        self.accel_xy_mps2, self.accel_until_s, self.turn_remaining_deg = (0.0, 0.0), None, 0.0
+
+    def drop_heading(self) -> None:
+        """No heading source: stop planar motion and turns (depth is still held)."""
+        self.accel_xy_mps2, self.accel_until_s, self.turn_remaining_deg = (0.0, 0.0), None, 0.0
+
     def _enter_hold(self, depth_m: float, heading_deg: float) -> None:
-        """Switch to HOLD; coming from IDLE or DIRECT, hold what is measured and set the frame."""
-        if self.mode not in (Mode.HOLD, Mode.SURFACE):
-            self.depth_sp_m, self.heading_sp_deg = depth_m, heading_deg % 360.0
-            self.mission_heading_deg = heading_deg % 360.0
+        """Switch to HOLD; coming from another mode, hold what is measured and set the frame."""
+        if self.mode is not Mode.HOLD:
+            self.depth_sp_m = depth_m
+            if math.isfinite(heading_deg):  # a depth-only command may come without a heading
+                self.heading_sp_deg = self.mission_heading_deg = heading_deg % 360.0
             self.accel_xy_mps2, self.accel_until_s = (0.0, 0.0), None
             self.turn_remaining_deg = 0.0
         self.mode = Mode.HOLD
@@ -158,17 +188,24 @@ class ModeManager:
 
         heading_deg None: no fresh heading; a long turn waits instead of losing track.
         """
+        self.note = ""
         if self.accel_until_s is not None and now_s >= self.accel_until_s:
             self.accel_xy_mps2, self.accel_until_s = (0.0, 0.0), None
-        if self.mode in (Mode.HOLD, Mode.SURFACE) and heading_deg is not None:
+            self.note = "acceleration ended (duration or safety.max_accel_s)"
+        if self.mode is Mode.DIRECT and now_s >= self.direct_until_s:
+            self.idle()
+            self.note = "DIRECT throttles ended after safety.max_direct_s: motors off"
+        if self.mode is Mode.HOLD and heading_deg is not None:
             self._advance_turn(heading_deg)
-        depth_sp = SURFACE_DEPTH_SP_M if self.mode is Mode.SURFACE else self.depth_sp_m
+        surfacing = self.mode is Mode.SURFACE
+        depth_sp = self.surface_depth_m if surfacing else self.depth_sp_m
         return Setpoints(
             mode=self.mode,
-            depth_m=depth_sp,
+            depth_m=min(depth_sp, self.limits.max_depth_m),
             heading_deg=self.heading_sp_deg,
             accel_x_mps2=self.accel_xy_mps2[0],
             accel_y_mps2=self.accel_xy_mps2[1],
             mission_heading_deg=self.mission_heading_deg,
             direct_throttles=self.direct if self.mode is Mode.DIRECT else (0.0,) * N_MOTORS,
+            heading_hold=not surfacing,
         )

@@ -14,18 +14,9 @@ import numpy as np
 from zodiaq_fw.control.allocation import ThrustCurve, allocate, pair_inputs_to_speeds
 from zodiaq_fw.control.attitude import heading_to_yaw_deg, rotation_body_to_world, wrap_deg
 from zodiaq_fw.control.controllers import CascadeAxis, CascadeGains
+from zodiaq_fw.control.estimation import Estimate
 from zodiaq_fw.control.modes import Mode, Setpoints
 from zodiaq_fw.geometry import N_MOTORS, PairMixingModel
-
-
-@dataclass(frozen=True)
-class Estimate:
-    depth_m: float
-    vz_mps: float  # down positive
-    heading_deg: float
-    yaw_rate_radps: float  # CCW about +z
-    roll_rad: float
-    pitch_rad: float
 
 
 @dataclass(frozen=True)
@@ -37,6 +28,7 @@ class PilotParams:
     thrust_curve: ThrustCurve
     depth: CascadeGains  # inertia = mass + added mass, kg
     heading: CascadeGains  # inertia = I_zz, kg m^2
+    blind_throttle: float = 0.5  # BLIND: largest |throttle| of the fixed upward thrust
 
 
 @dataclass(frozen=True)
@@ -49,6 +41,9 @@ class PilotOutput:
 
 
 _ZERO = (0.0,) * N_MOTORS
+# BLIND asks for more upward force than the motors give: the allocator scales it to the cap,
+# keeping its direction, and the throttles are then scaled down to blind_throttle.
+_BLIND_FORCE_N = 1.0
 
 
 class Pilot:
@@ -78,6 +73,11 @@ class Pilot:
             self.reset()
             capped = tuple(max(-p.cap, min(p.cap, t)) for t in sp.direct_throttles)
             return PilotOutput(capped, 0.0, 0.0, (0.0, 0.0, 0.0), 0.0)
+        if sp.mode is Mode.BLIND:
+            return self._blind_ascent(est)
+        heading_hold = sp.heading_hold and est.heading_ok
+        if not heading_hold:
+            self.heading_axis.reset()
 
         depth_force_n = self.depth_axis.update(
             sp.depth_m - est.depth_m, est.vz_mps, dt_s, self._granted[0]
@@ -85,30 +85,25 @@ class Pilot:
         # Yaw grows counter-clockwise, compass heading clockwise: the yaw error is minus the
         # heading error, taken the short way round.
         yaw_error_rad = -math.radians(wrap_deg(sp.heading_deg - est.heading_deg))
-        yaw_torque_nm = self.heading_axis.update(
-            yaw_error_rad, est.yaw_rate_radps, dt_s, self._granted[1]
+        yaw_torque_nm = (
+            self.heading_axis.update(yaw_error_rad, est.yaw_rate_radps, dt_s, self._granted[1])
+            if heading_hold
+            else 0.0
         )
 
         yaw_rad = math.radians(heading_to_yaw_deg(est.heading_deg))
         r_wb = rotation_body_to_world(est.roll_rad, est.pitch_rad, yaw_rad).T
         mission_yaw = math.radians(heading_to_yaw_deg(sp.mission_heading_deg))
         cm, sm = math.cos(mission_yaw), math.sin(mission_yaw)
-        planar_w = p.mass_kg * np.array(
-            [
-                cm * sp.accel_x_mps2 - sm * sp.accel_y_mps2,
-                sm * sp.accel_x_mps2 + cm * sp.accel_y_mps2,
-                0.0,
-            ]
-        )
+        ax, ay = (sp.accel_x_mps2, sp.accel_y_mps2) if heading_hold else (0.0, 0.0)
+        planar_w = p.mass_kg * np.array([cm * ax - sm * ay, sm * ax + cm * ay, 0.0])
         layers = [
             np.concatenate(([0.0], r_wb @ np.array([0.0, 0.0, -depth_force_n]))),
             np.array([yaw_torque_nm, 0.0, 0.0, 0.0]),
             np.concatenate(([0.0], r_wb @ planar_w)),
         ]
-        cap_radps = p.cap * p.omega_max_radps
-        result = allocate(p.mixing, layers, cap_radps)
-        speeds = pair_inputs_to_speeds(result.pair_inputs_radps, cap_radps, p.thrust_curve)
-        throttles = tuple(float(s) / p.omega_max_radps for s in speeds)
+        result = allocate(p.mixing, layers, self._cap_radps)
+        throttles = self._throttles(result.pair_inputs_radps)
         d_scale, h_scale, pl_scale = result.scales
         self._granted = (d_scale >= 1.0 - 1e-9, h_scale >= 1.0 - 1e-9)
         return PilotOutput(
@@ -118,3 +113,26 @@ class Pilot:
             scales=(d_scale, h_scale, pl_scale),
             vertical_accel_mps2=d_scale * depth_force_n / p.depth.inertia,
         )
+
+    @property
+    def _cap_radps(self) -> float:
+        return self.params.cap * self.params.omega_max_radps
+
+    def _throttles(self, pair_inputs_radps: np.ndarray) -> tuple[float, ...]:
+        p = self.params
+        speeds = pair_inputs_to_speeds(pair_inputs_radps, self._cap_radps, p.thrust_curve)
+        return tuple(float(s) / p.omega_max_radps for s in speeds)
+
+    def _blind_ascent(self, est: Estimate) -> PilotOutput:
+        """A fixed upward thrust with no depth feedback: world-up force on the tilt the IMU gives
+        (level when it is stale too), scaled so no motor exceeds blind_throttle."""
+        self.reset()
+        p = self.params
+        roll, pitch = (est.roll_rad, est.pitch_rad) if est.heading_ok else (0.0, 0.0)
+        r_wb = rotation_body_to_world(roll, pitch, 0.0).T
+        up_b = r_wb @ np.array([0.0, 0.0, _BLIND_FORCE_N])
+        result = allocate(p.mixing, [np.concatenate(([0.0], up_b))], self._cap_radps)
+        at_cap = self._throttles(result.pair_inputs_radps)
+        peak = max(abs(t) for t in at_cap)
+        scale = p.blind_throttle / peak if peak > 0.0 else 0.0
+        return PilotOutput(tuple(t * scale for t in at_cap), 0.0, 0.0, (0.0, 0.0, 0.0), 0.0)

@@ -21,6 +21,7 @@ from zodiaq_fw.errors import ConfigError, DeviceNotFoundError, SensorReadError
 _CHIP_ID = 0xA0
 _REG_CHIP_ID = 0x00
 _REG_PAGE_ID = 0x07
+_REG_OPR_MODE = 0x3D
 _REG_DATA_START = 0x08  # ACC_DATA_X_LSB; mag 0x0E, gyro 0x14, euler 0x1A follow
 _DATA_LEN = 24  # 0x08..0x1F
 _ACCEL_LSB_PER_MPS2 = 100.0
@@ -78,12 +79,12 @@ class BNO055Imu:
         self._name = f"BNO055 @{address:#04x} on {bus_name}"
         if mode not in MODES:
             raise ConfigError(f"{self._name}: mode {mode!r} is not one of {sorted(MODES)}")
-        opr_mode, self._fusion = MODES[mode]
+        self._opr_mode, self._fusion = MODES[mode]
         self.mode = mode
         self._check_chip_id(i2c, address)
         try:
             self._sensor = adafruit_bno055.BNO055_I2C(i2c, address)
-            self._sensor.mode = opr_mode
+            self._sensor.mode = self._opr_mode
         except ValueError as err:  # I2CDevice's probe: "No I2C device at address"
             raise DeviceNotFoundError(f"{self._name}: no answer") from err
         except RuntimeError as err:  # the library's chip id check
@@ -126,6 +127,29 @@ class BNO055Imu:
         if reading.accel_mps2 == (0.0, 0.0, 0.0):
             raise SensorReadError(f"{self._name}: all-zero data (chip reset or in CONFIG mode?)")
         return reading
+
+    def mode_ok(self) -> bool:
+        """True if OPR_MODE still holds the mode set (a brown-out leaves CONFIG mode)."""
+        mode = bytearray(1)
+        try:
+            with self._sensor.i2c_device as device:
+                device.write_then_readinto(bytes([_REG_OPR_MODE]), mode)
+        except OSError as err:
+            raise SensorReadError(f"{self._name}: OPR_MODE read failed: {err}") from err
+        return mode[0] & 0x0F == self._opr_mode
+
+    def reconfigure(self) -> None:
+        """Set page 0 and the operating mode again (after a brown-out or a mode change).
+
+        Cheaper than the library's init (no chip reset, ~30 ms of mode-switch waits instead of
+        ~0.8 s), so the bus worker is not held while the motors wait.
+        """
+        try:
+            with self._sensor.i2c_device as device:
+                device.write(bytes([_REG_PAGE_ID, 0x00]))
+            self._sensor.mode = self._opr_mode
+        except OSError as err:
+            raise SensorReadError(f"{self._name}: set-up failed: {err}") from err
 
     def calibration_status(self) -> tuple[int, int, int, int]:
         """(sys, gyro, accel, mag) calibration levels, each 0 (none) .. 3 (full)."""

@@ -10,7 +10,6 @@ so the daemon can await ``asyncio.sleep`` while the chip converts.
 """
 
 import logging
-import math
 from collections.abc import Sequence
 from typing import Protocol
 
@@ -133,8 +132,6 @@ class MS5837:
         model: str = "30BA",
         bus_name: str = "i2c-1",
         osr: int = 4096,
-        fluid_density_kgm3: float = 997.0,
-        gravity_mps2: float = 9.80665,
     ) -> None:
         """Configure only; the bus is first touched by ``reset()``."""
         self._name = f"MS5837 @{address:#04x} on {bus_name}"
@@ -142,20 +139,11 @@ class MS5837:
             raise ConfigError(f"{self._name}: model {model!r} is not one of {MODELS}")
         if osr not in OSR_VALUES:
             raise ConfigError(f"{self._name}: osr {osr!r} is not one of {OSR_VALUES}")
-        if not (fluid_density_kgm3 > 0 and math.isfinite(fluid_density_kgm3)):
-            raise ConfigError(
-                f"{self._name}: fluid_density_kgm3 {fluid_density_kgm3!r} must be > 0"
-            )
-        if not (gravity_mps2 > 0 and math.isfinite(gravity_mps2)):
-            raise ConfigError(f"{self._name}: gravity_mps2 {gravity_mps2!r} must be > 0")
         self._bus = bus
         self.address = address
         self.model = model
         self.bus_name = bus_name
         self.osr = osr
-        self.fluid_density_kgm3 = fluid_density_kgm3
-        self.gravity_mps2 = gravity_mps2
-        self.surface_pressure_pa: float | None = None
         self._prom: tuple[int, ...] | None = None
 
     @property
@@ -248,20 +236,6 @@ class MS5837:
         if self._prom is None:
             raise SensorReadError(f"{self._name}: PROM not loaded (reset() and load_prom() first)")
         return compensate(self.model, self._prom, d1, d2)
-
-    def set_surface_pressure(self, pa: float) -> None:
-        """Zero the depth at ``pa`` (an average taken at the surface, not an assumed 101300 Pa)."""
-        if not (pa > 0 and math.isfinite(pa)):
-            raise ValueError(f"{self._name}: surface pressure {pa!r} Pa must be finite and > 0")
-        self.surface_pressure_pa = float(pa)
-
-    def depth_m(self, pressure_pa: float) -> float:
-        """Depth below the zeroed surface, in metres (positive down)."""
-        if self.surface_pressure_pa is None:
-            raise SensorReadError(f"{self._name}: depth asked before the surface pressure was set")
-        return (pressure_pa - self.surface_pressure_pa) / (
-            self.fluid_density_kgm3 * self.gravity_mps2
-        )
 
     def _command(self, cmd: int, what: str) -> None:
         try:

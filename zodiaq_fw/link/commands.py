@@ -20,6 +20,7 @@ Values travel as big-endian scaled integers:
 | MISSION_ABORT | 11 | -                                                  | 0         |
 | ZERO_DEPTH    | 12 | -                                                  | 0         |
 | CAMERA        | 13 | CameraAction, uint8                                | 1         |
+| CLEAR         | 14 | - (unlatch failsafes whose cause is gone)          | 0         |
 
 ROTATE uses 0.1 deg, not 0.01 deg: an int16 of 0.01 deg spans only +-327.67 deg, short of the
 +-720 deg a rotation may ask for (the heading sensor resolves 1/16 deg anyway).
@@ -70,6 +71,7 @@ class CommandId(IntEnum):
     MISSION_ABORT = 11
     ZERO_DEPTH = 12
     CAMERA = 13
+    CLEAR = 14
 
 
 class NakReason(IntEnum):
@@ -82,6 +84,13 @@ class NakReason(IntEnum):
     UNKNOWN_COMMAND = 5
     FAILSAFE_ACTIVE = 6
     UNSUPPORTED = 7  # known command, absent hardware (e.g. no camera)
+    # Pre-arm checks (control/safety.py prearm): why the robot will not leave IDLE.
+    PREARM_DEPTH_ZERO = 8  # no depth zero, or one older than safety.zero_max_age_s
+    PREARM_DEPTH = 9  # no fresh, valid depth sample
+    PREARM_IMU = 10  # no fresh, valid IMU sample, or the magnetometer is not calibrated
+    PREARM_HULL = 11  # leak or hull temperature out of range
+    PREARM_MOTORS = 12  # a motor HAT does not answer
+    PREARM_LINK = 13  # no link key loaded
 
 
 class MissionId(IntEnum):
@@ -358,6 +367,13 @@ class ZeroDepthCommand(_NoArgs):
 
 
 @dataclass(frozen=True)
+class ClearCommand(_NoArgs):
+    """Unlatch the failsafes whose cause is gone (an operator's acknowledgement)."""
+
+    ID: ClassVar[CommandId] = CommandId.CLEAR
+
+
+@dataclass(frozen=True)
 class CameraCommand:
     """Start or stop recording, or take a still."""
 
@@ -390,6 +406,7 @@ Command = (
     | MissionAbortCommand
     | ZeroDepthCommand
     | CameraCommand
+    | ClearCommand
 )
 
 COMMAND_TYPES: Mapping[CommandId, type[Command]] = {
@@ -408,6 +425,7 @@ COMMAND_TYPES: Mapping[CommandId, type[Command]] = {
         MissionAbortCommand,
         ZeroDepthCommand,
         CameraCommand,
+        ClearCommand,
     )
 }
 

@@ -28,6 +28,8 @@ from typing import NoReturn, TextIO, TypeVar
 
 import serial  # type: ignore[import-untyped]  # pyserial ships no type hints
 
+from zodiaq_fw.control.helm import MISSION_MODE_CODE, MODE_CODES
+from zodiaq_fw.control.safety import FailsafeKind
 from zodiaq_fw.drivers.nanomodem import Nanomodem
 from zodiaq_fw.drivers.nanomodem_protocol import ADDRESS_MAX, Received
 from zodiaq_fw.errors import LinkError, ZodiaqError
@@ -42,6 +44,7 @@ from zodiaq_fw.link.commands import (
     AccelCommand,
     CameraAction,
     CameraCommand,
+    ClearCommand,
     Command,
     CommandLimits,
     DepthCommand,
@@ -83,9 +86,12 @@ _NO_ARG_COMMANDS: dict[str, Command] = {
     "stop": StopCommand(),
     "surface": SurfaceCommand(),
     "zero-depth": ZeroDepthCommand(),
+    "clear": ClearCommand(),
 }
 
-MODE_NAMES = {0: "IDLE", 1: "HOLD", 2: "SURFACE", 3: "DIRECT", 4: "MISSION"}
+MODE_NAMES = {code: mode.value for mode, code in MODE_CODES.items()} | {
+    MISSION_MODE_CODE: "MISSION"
+}
 """The daemon's mode numbers as sent in every reply's status."""
 
 SYNTAX = {
@@ -101,6 +107,7 @@ SYNTAX = {
     "mission": "mission start square|straight|crawl|descend_scan | mission abort",
     "zero-depth": "zero-depth  (present pressure is depth 0)",
     "camera": "camera start|stop|still",
+    "clear": "clear  (unlatch failsafes whose cause is gone)",
 }
 """Operator syntax of every command, keyed by its first word (also the interactive help)."""
 
@@ -160,7 +167,7 @@ def _motors(args: list[str]) -> MotorsCommand:
 
 def _parse(word: str, args: list[str]) -> Command:
     match word:
-        case "status" | "hold" | "stop" | "surface" | "zero-depth":
+        case "status" | "hold" | "stop" | "surface" | "zero-depth" | "clear":
             _arity(word, args, 0, 0)
             return _NO_ARG_COMMANDS[word]
         case "depth":
@@ -414,7 +421,10 @@ def format_status(status: frames.Status) -> str:
     mode = MODE_NAMES.get(status.mode, str(status.mode))
     # Rounded before wrapping, so 359.99 deg reads 0.0 deg as on a compass, not 360.0.
     heading_deg = None if status.heading_deg is None else round(status.heading_deg, 1) % 360.0
-    failsafes = "none" if status.failsafes == 0 else f"{status.failsafes:#06x}"
+    failsafes = ",".join(k.label for k in FailsafeKind if status.failsafes >> k & 1) or "none"
+    unknown = status.failsafes & ~sum(1 << k for k in FailsafeKind)
+    if unknown:
+        failsafes += f",{unknown:#06x}"
     return (
         f"depth {_or_unknown(status.depth_m, '.2f', 'm')} "
         f"heading {_or_unknown(heading_deg, '.1f', 'deg')} mode {mode} "

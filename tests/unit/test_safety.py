@@ -1,0 +1,190 @@
+"""Failsafe rules and pre-arm checks on state snapshots: pure, no hardware, no time."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from zodiaq_fw.config import SafetyConfig
+from zodiaq_fw.control.safety import Action, FailsafeKind, Safety, Snapshot, prearm
+from zodiaq_fw.link.commands import NakReason
+
+CFG = SafetyConfig()  # the shipped defaults (config/zodiaq.yaml repeats them)
+
+
+def snap(now_s: float = 100.0, **changes: object) -> Snapshot:
+    """A healthy robot holding 1.5 m, armed for 60 s, link heard 10 s ago."""
+    base = Snapshot(
+        now_s=now_s,
+        depth_m=1.5,
+        depth_age_s=0.05,
+        imu_age_s=0.05,
+        hull_temp_c=30.0,
+        hull_rh_pct=40.0,
+        link_age_s=10.0,
+        armed_s=60.0,
+    )
+    return dataclasses.replace(base, **changes)  # type: ignore[arg-type]
+
+
+def kinds(safety: Safety) -> set[str]:
+    return {k.label for k in safety.latched}
+
+
+@pytest.mark.parametrize(
+    ("changes", "kind", "action"),
+    [
+        ({"hull_rh_pct": 85.0}, FailsafeKind.LEAK, Action.SURFACE),
+        ({"depth_m": 2.71}, FailsafeKind.MAX_DEPTH, Action.ASCEND),
+        ({"link_age_s": 600.0}, FailsafeKind.LINK_LOSS, Action.SURFACE),
+        ({"armed_s": 3000.0}, FailsafeKind.ENDURANCE, Action.SURFACE),
+        ({"armed_s": 3600.0}, FailsafeKind.ENDURANCE, Action.MOTORS_OFF),
+        ({"depth_age_s": 1.0}, FailsafeKind.DEPTH_SENSOR_LOST, Action.SURFACE),
+        ({"imu_age_s": 1.0}, FailsafeKind.IMU_LOST, Action.NO_HEADING),
+        ({"hats_lost": (0x61,)}, FailsafeKind.MOTOR_HAT_LOST, Action.SURFACE),
+        ({"loop_stalled": True}, FailsafeKind.LOOP_STALL, Action.SURFACE),
+    ],
+)
+def test_each_rule_fires_once_with_its_action(
+    changes: dict[str, object], kind: FailsafeKind, action: Action
+) -> None:
+    safety = Safety(CFG)
+    assert safety.update(snap(100.0)) == [], "want a healthy robot to fire nothing"
+    fired = safety.update(snap(101.0, **changes))
+    assert [(f.kind, f.action) for f in fired] == [(kind, action)], fired
+    assert fired[0].cause, "want the cause in words"
+    assert safety.update(snap(102.0, **changes)) == [], "want it to fire once, not every tick"
+    assert safety.action is action and safety.mask == 1 << kind
+
+
+def test_just_below_each_threshold_nothing_fires() -> None:
+    safety = Safety(CFG)
+    near = snap(
+        depth_m=2.69,
+        link_age_s=599.0,
+        armed_s=2999.0,
+        depth_age_s=0.99,
+        imu_age_s=0.99,
+        hull_rh_pct=84.9,
+        hull_temp_c=59.9,
+    )
+    assert safety.update(near) == []
+
+
+def test_endurance_escalates_from_surface_to_motors_off() -> None:
+    safety = Safety(CFG)
+    first = safety.update(snap(armed_s=3100.0))
+    second = safety.update(snap(101.0, armed_s=3600.0))
+    assert [f.action for f in first + second] == [Action.SURFACE, Action.MOTORS_OFF]
+    assert safety.action is Action.MOTORS_OFF
+
+
+def test_over_temperature_needs_ten_seconds() -> None:
+    safety = Safety(CFG)
+    for t in np.arange(0.0, 10.0, 0.5):
+        assert safety.update(snap(float(t), hull_temp_c=61.0)) == [], t
+    fired = safety.update(snap(10.0, hull_temp_c=61.0))
+    assert [f.kind for f in fired] == [FailsafeKind.OVER_TEMPERATURE]
+
+
+def test_a_cool_moment_restarts_the_temperature_clock() -> None:
+    safety = Safety(CFG)
+    for t in np.arange(0.0, 9.0, 0.5):
+        safety.update(snap(float(t), hull_temp_c=61.0))
+    safety.update(snap(9.0, hull_temp_c=59.0))
+    for t in np.arange(9.5, 19.0, 0.5):
+        assert safety.update(snap(float(t), hull_temp_c=61.0)) == [], t
+
+
+def _humidity_run(rh_of_t: object, seconds: float, seed: int = 1) -> tuple[Safety, float | None]:
+    """Feed the SHT31's 0.5 Hz samples (noise 0.1 %RH); when did the leak rule fire?"""
+    rng = np.random.default_rng(seed)
+    safety = Safety(CFG)
+    for t in np.arange(0.0, seconds, 2.0):
+        rh = rh_of_t(float(t)) + 0.1 * float(rng.standard_normal())  # type: ignore[operator]
+        fired = safety.update(snap(float(t), hull_rh_pct=rh, env_sample_new=True))
+        if fired:
+            return safety, float(t)
+    return safety, None
+
+
+def test_a_leak_ramp_of_1_5_pct_per_min_is_found_by_its_rate_within_three_minutes() -> None:
+    start_s = 300.0
+
+    def ramp(t: float) -> float:
+        return 40.0 + max(0.0, t - start_s) * 1.5 / 60.0
+
+    safety, fired_s = _humidity_run(ramp, 3600.0)
+    assert fired_s is not None and fired_s - start_s <= 180.0, f"fired at {fired_s}"
+    assert "rising" in safety.latched[FailsafeKind.LEAK].cause
+
+
+def test_humidity_above_the_baseline_is_a_leak() -> None:
+    _, fired_s = _humidity_run(lambda t: 40.0 if t < 100.0 else 50.5, 200.0)
+    assert fired_s is not None and 100.0 <= fired_s <= 102.0, fired_s
+
+
+@pytest.mark.parametrize("seed", range(1, 6))
+def test_no_false_leak_on_two_hours_of_noise(seed: int) -> None:
+    _, fired_s = _humidity_run(lambda t: 40.0, 7200.0, seed)
+    assert fired_s is None, f"false leak at {fired_s} s"
+
+
+def test_a_slowly_drying_hull_is_no_leak() -> None:
+    # The electronics warm the hull: humidity falls 0.5 %RH/min for an hour.
+    _, fired_s = _humidity_run(lambda t: 60.0 - 0.5 * t / 60.0 if t < 3600 else 30.0, 7200.0)
+    assert fired_s is None, fired_s
+
+
+def test_latched_until_the_cause_is_gone_and_cleared() -> None:
+    safety = Safety(CFG)
+    safety.update(snap(hull_rh_pct=90.0, depth_age_s=2.0))
+    assert kinds(safety) == {"leak", "depth_sensor_lost"}
+    cleared, kept = safety.clear(snap(hull_rh_pct=90.0))
+    assert [k.label for k in cleared] == ["depth_sensor_lost"] and [k.label for k in kept] == [
+        "leak"
+    ]
+    safety.update(snap(hull_rh_pct=40.0))
+    assert kinds(safety) == {"leak"}, "want it latched while nobody cleared it"
+    cleared, kept = safety.clear(snap(hull_rh_pct=40.0))
+    assert kept == [] and safety.action is Action.NONE
+
+
+def test_the_strongest_action_wins() -> None:
+    safety = Safety(CFG)
+    safety.update(snap(imu_age_s=5.0, depth_m=2.8))
+    assert safety.action is Action.ASCEND
+    safety.update(snap(101.0, imu_age_s=5.0, depth_m=2.8, link_age_s=700.0))
+    assert safety.action is Action.SURFACE
+
+
+def test_no_depth_known_means_no_max_depth_rule() -> None:
+    safety = Safety(CFG)
+    fired = safety.update(snap(depth_m=30.0, depth_age_s=5.0))
+    assert [f.kind for f in fired] == [FailsafeKind.DEPTH_SENSOR_LOST]
+
+
+def test_prearm_names_the_first_failed_check() -> None:
+    assert prearm(snap(), CFG) is None
+    cases = [
+        ({"zero_age_s": None}, NakReason.PREARM_DEPTH_ZERO),
+        ({"zero_age_s": CFG.zero_max_age_s + 1.0}, NakReason.PREARM_DEPTH_ZERO),
+        ({"depth_age_s": 1.5}, NakReason.PREARM_DEPTH),
+        ({"imu_age_s": 1.5}, NakReason.PREARM_IMU),
+        ({"mag_calibrated": False}, NakReason.PREARM_IMU),
+        ({"hull_rh_pct": 90.0}, NakReason.PREARM_HULL),
+        ({"hull_temp_c": None}, NakReason.PREARM_HULL),
+        ({"hats_lost": (0x62,)}, NakReason.PREARM_MOTORS),
+        ({"link_key_loaded": False}, NakReason.PREARM_LINK),
+    ]
+    for changes, want in cases:
+        got = prearm(snap(**changes), CFG)
+        assert got is want, f"{changes}: want {want.name}, got {got}"
+
+
+def test_failsafe_bits_fit_the_status_mask() -> None:
+    assert max(FailsafeKind) < 16 and len({k.label for k in FailsafeKind}) == len(FailsafeKind)
+    assert not math.isnan(float(Safety(CFG).mask))
