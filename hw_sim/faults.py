@@ -27,6 +27,11 @@ I2C chips (SimMS5837, SimBNO055, SimSHT31, SimPCA9685), per kind, over [start_s,
   PROM intact; BNO055: CONFIG mode, page 0, calibration lost; SHT31: status "reset detected";
   PCA9685: MODE1 0x11 sleeping, all channels full off, PRE_SCALE 0x1E, motors coasting until
   re-initialised), NACKing for max(d, BOOT_TIME_S).
+- ``hang``: the chip holds SCL low (clock stretching gone wrong, as the BNO055 does on a Pi):
+  the first transaction in the window blocks its caller for d seconds of WALL time, then
+  completes. On the robot that is the bus worker thread stuck in an ioctl; in the simulator the
+  bus runs inline, so the event loop itself stops, and virtual time with it: only a watchdog on
+  the wall clock can notice.
 
 The modem (SimNanomodem, hw_sim/modem.py) has its own semantics for the same kinds, documented
 there.
@@ -39,6 +44,7 @@ import heapq
 import itertools
 import math
 import os
+import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Literal, Protocol, cast, get_args
@@ -47,7 +53,7 @@ import numpy as np
 
 from hw_sim.i2c_bus import SimI2CDevice
 
-FaultKind = Literal["nack", "stuck", "garbage", "gone", "reset"]
+FaultKind = Literal["nack", "stuck", "garbage", "gone", "reset", "hang"]
 FAULT_KINDS: tuple[str, ...] = get_args(FaultKind)
 _EREMOTEIO_TEXT = os.strerror(errno.EREMOTEIO)
 _STUCK_BUS_P = 1.0 / 8.0  # probability of an all-0x00 read, and of an all-0xFF read, in garbage
@@ -152,6 +158,7 @@ class FaultyChip:
         self.timeline = FaultTimeline()
         self._now_s = now_s
         self._rng = rng
+        self._hung: set[Fault] = set()  # hang faults already served
 
     def inject(self, kind: str, start_s: float, duration_s: float) -> None:
         """Add a fault (module docstring); ValueError for an unknown kind or bad times."""
@@ -187,6 +194,10 @@ class FaultyChip:
             self.catch_up(now)
         if any(self._silent(f, now) for f in self.timeline.faults):
             raise _nack_error(self.address)
+        for fault in self.timeline.faults:
+            if fault.kind == "hang" and fault.active(now) and fault not in self._hung:
+                self._hung.add(fault)
+                time.sleep(fault.duration_s)  # wall time, on purpose (module docstring)
         return now
 
     def _silent(self, fault: Fault, now_s: float) -> bool:

@@ -112,6 +112,8 @@ class SimNanomodem:
     def inject_fault(self, kind: str, start_s: float, duration_s: float) -> None:
         """Add a fault (module docstring); ValueError for an unknown kind or bad times."""
         fault = make_fault(kind, start_s, duration_s)
+        if fault.kind == "hang":
+            raise ValueError("SimNanomodem: hang is an I2C fault (the modem is on a serial port)")
         if fault.kind == "garbage" and self._rng is None:
             raise ValueError("SimNanomodem: a garbage fault needs the rng constructor argument")
         self._faults.add(fault)

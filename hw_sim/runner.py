@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
+import gc
 import logging
 import math
 import os
@@ -93,42 +94,59 @@ def make_state_files(state_dir: Path, seed: int, surface_pressure_pa: float | No
 
 
 class _Recorder:
-    """Collects per-tick columns (mission time) and what the PCA9685 registers hold, also
-    between ticks and while no daemon runs (every register change, with its loop time)."""
+    """Collects per-tick columns (mission time) and what the PCA9685 registers hold.
 
-    def __init__(self, world: SimWorld) -> None:
+    Columns are preallocated arrays (grown by doubling), so a long run's memory stays flat. For
+    each signal sent, it notes how long after it every motor first read stopped at the chips
+    (register changes between ticks and while no daemon runs included).
+    """
+
+    def __init__(self, world: SimWorld, expected_ticks: int) -> None:
         self.world = world
         self.origin_s = math.nan
-        self.columns: dict[str, list[float]] = {name: [] for name in Records.__dataclass_fields__}
-        self.motor_changes: list[tuple[float, float]] = []  # (loop time, max |decoded throttle|)
+        self.ticks = 0
+        self._columns = {
+            name: np.full(max(expected_ticks, 16), np.nan) for name in Records.__dataclass_fields__
+        }
+        self.stops: list[dict[str, Any]] = []  # {"t_s" (loop time), "motors_zero_after_s"}
         for hat in world.hats:
             hat.add_listener(self._on_motor_change)
-
-    def _on_motor_change(self, _motor: int, _throttle: float | None) -> None:
-        self.motor_changes.append((self.world.now_s(), self._max_decoded()))
 
     def _max_decoded(self) -> float:
         return max((abs(t) for t in self.world.decoded_throttles() if t is not None), default=0.0)
 
+    def signal_sent(self, t_s: float) -> dict[str, Any]:
+        """Start timing the motors' stop after a signal at t_s (loop time)."""
+        stop: dict[str, Any] = {"t_s": t_s, "motors_zero_after_s": None}
+        if self._max_decoded() == 0.0:
+            stop["motors_zero_after_s"] = 0.0
+        self.stops.append(stop)
+        return stop
+
+    def _on_motor_change(self, _motor: int, _throttle: float | None) -> None:
+        waiting = [s for s in self.stops if s["motors_zero_after_s"] is None]
+        if waiting and self._max_decoded() == 0.0:
+            now_s = self.world.now_s()
+            for stop in waiting:
+                stop["motors_zero_after_s"] = round(now_s - stop["t_s"], 4)
+
     def __call__(self, row: Mapping[str, Any]) -> None:
         if math.isnan(self.origin_s):
             return
-        columns = self.columns
-        columns["t_s"].append(row["t_s"] - self.origin_s)
+        if self.ticks == len(self._columns["t_s"]):
+            for name, values in self._columns.items():
+                self._columns[name] = np.concatenate((values, np.full(len(values), np.nan)))
+        i, columns = self.ticks, self._columns
+        columns["t_s"][i] = row["t_s"] - self.origin_s
         for name in _ROW_COLUMNS:
-            columns[name].append(math.nan if row[name] is None else float(row[name]))
-        columns["max_decoded_throttle"].append(self._max_decoded())
-
-    def motors_stopped_after(self, t_s: float) -> dict[str, float | None]:
-        """How long after t_s (loop time) every motor first read stopped at the PCA9685s."""
-        before = [m for t, m in self.motor_changes if t <= t_s]
-        if not before or before[-1] == 0.0:
-            return {"motors_zero_after_s": 0.0}
-        after = [t for t, m in self.motor_changes if t > t_s and m == 0.0]
-        return {"motors_zero_after_s": round(after[0] - t_s, 4) if after else None}
+            value = row[name]
+            columns[name][i] = math.nan if value is None else float(value)
+        columns["max_decoded_throttle"][i] = self._max_decoded()
+        self.ticks += 1
 
     def records(self) -> Records:
-        return Records(**{name: np.array(values) for name, values in self.columns.items()})
+        n = self.ticks
+        return Records(**{name: values[:n].copy() for name, values in self._columns.items()})
 
 
 # Record columns copied from the daemon's telemetry row (setpoints, and the plant's truth).
@@ -223,8 +241,8 @@ class _Run:
 
     daemons: list[Daemon]
     make: Callable[[int], Daemon]  # a fresh daemon for the n-th restart
-    killed_at_s: list[float] = field(default_factory=list)
-    signals: list[tuple[float, str]] = field(default_factory=list)  # (loop time, name)
+    recorder: _Recorder
+    signals: list[tuple[str, dict[str, Any]]] = field(default_factory=list)  # (name, stop timing)
 
     @property
     def current(self) -> Daemon:
@@ -232,9 +250,8 @@ class _Run:
 
     def signal(self, name: str, now_s: float) -> None:
         """Deliver a signal as the daemon's handlers (or the kernel, for KILL) would."""
-        self.signals.append((now_s, name))
+        self.signals.append((name, self.recorder.signal_sent(now_s)))
         if name == "KILL":
-            self.killed_at_s.append(now_s)
             self.current.kill()
         else:
             self.current.request_stop(f"SIG{name}")
@@ -336,6 +353,14 @@ def run_scenario(
     """
     seed = scn.seed if seed is None else seed
     loop: asyncio.AbstractEventLoop = asyncio.new_event_loop() if realtime else VirtualTimeLoop()
+    loop_errors: list[str] = []
+
+    def collect(_: asyncio.AbstractEventLoop, context: dict[str, Any]) -> None:
+        # An exception in a callback or a future nobody awaited is a bug, never a result.
+        loop_errors.append(f"{context.get('message')}: {context.get('exception')!r}")
+        log.error("event loop: %s", loop_errors[-1])
+
+    loop.set_exception_handler(collect)
     run_dir = log_dir / f"{scn.name}-seed{seed}"
     state_dir = run_dir / "state"
     wall_start = time.perf_counter()
@@ -374,7 +399,7 @@ def run_scenario(
             truth_columns=TRUTH_COLUMNS,
             wall_time=lambda: SIM_EPOCH_UNIX_S + loop.time(),
         )
-        recorder = _Recorder(world)
+        recorder = _Recorder(world, int(scn.duration_s * cfg.control.rate_hz) + 100)
 
         def make_daemon(restarts: int) -> Daemon:
             folder = run_dir if restarts == 0 else run_dir / f"restart-{restarts}"
@@ -382,12 +407,13 @@ def run_scenario(
             daemon.tick_observers.append(recorder)
             return daemon
 
-        run = _Run([make_daemon(0)], make_daemon)
+        run = _Run([make_daemon(0)], make_daemon, recorder)
         with vendor_sleeps_on(loop):
             code = loop.run_until_complete(
                 _mission(run, world, station, scn, recorder, progress, realtime, handle_signals)
             )
     finally:
+        gc.collect()  # futures nobody awaited report their exception when collected
         loop.close()
     wall_s = time.perf_counter() - wall_start
     if code != 0:
@@ -406,9 +432,14 @@ def run_scenario(
     )
     summary["link"] = link_summary(station, run.daemons, channel, origin)
     summary["restarts"] = len(run.daemons) - 1
+    summary["loop_errors"] = loop_errors
     summary["signals"] = [
-        {"at_s": round(t - origin, 2), "signal": name, **recorder.motors_stopped_after(t)}
-        for t, name in run.signals
+        {
+            "at_s": round(stop["t_s"] - origin, 2),
+            "signal": name,
+            "motors_zero_after_s": stop["motors_zero_after_s"],
+        }
+        for name, stop in run.signals
     ]
     return summary
 

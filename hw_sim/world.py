@@ -83,6 +83,7 @@ class SimWorld:
             **{f"hat{i}": hat for i, hat in enumerate(self.hats)},
         }
         self._faulty = {name: FaultyChip(chip, now_s, fault_rng) for name, chip in chips.items()}
+        self._next_edge_s = math.inf  # the earliest fault edge not yet taken (s)
         for faulty in self._faulty.values():
             self.bus.attach(faulty)
         for hat_index, hat in enumerate(self.hats):
@@ -109,6 +110,7 @@ class SimWorld:
             self.modem.inject_fault(kind, start_s, duration_s)
         elif device in self._faulty:
             self._faulty[device].inject(kind, start_s, duration_s)
+            self._next_edge_s = self._earliest_edge()
         else:
             raise ValueError(f"fault device {device!r} is not one of {', '.join(FAULT_DEVICES)}")
 
@@ -118,12 +120,17 @@ class SimWorld:
         Chip fault edges on the way (power lost, data frozen) take effect at their own times.
         """
         now_s = self.now_s()
-        faulty = self._faulty.values()
-        while (edge_s := min(f.timeline.next_edge_s for f in faulty)) <= now_s:
+        while self._next_edge_s <= now_s:
+            edge_s = self._next_edge_s
             self.plant.advance_to(edge_s)
-            for f in faulty:
+            for f in self._faulty.values():
                 f.catch_up(edge_s)
+            self._next_edge_s = self._earliest_edge()
         self.plant.advance_to(now_s)
+
+    def _earliest_edge(self) -> float:
+        # Cached by step(): every bus transaction steps the world, and faults are rare.
+        return min(f.timeline.next_edge_s for f in self._faulty.values())
 
     def _motor_listener(self, hat_index: int) -> Callable[[int, float | None], None]:
         def on_change(channel: int, throttle: float | None) -> None:

@@ -44,6 +44,12 @@ _ZERO = (0.0,) * N_MOTORS
 # BLIND asks for more upward force than the motors give: the allocator scales it to the cap,
 # keeping its direction, and the throttles are then scaled down to blind_throttle.
 _BLIND_FORCE_N = 1.0
+# A neutrally buoyant robot cannot rise above the depth where its top breaks the surface: it
+# loses ~0.35 N of buoyancy per mm above that, against 0.08 N of thrust. So near the top SURFACE
+# pushes up with at most this force (N, about a quarter of the heave limit at the cap) and stops
+# integrating, instead of winding up to full thrust for ever against the water line.
+SURFACE_HOLD_FORCE_N = 0.02
+SURFACE_NEAR_M = 0.15  # "near the top": within this of the SURFACE depth setpoint (m)
 
 
 class Pilot:
@@ -82,6 +88,10 @@ class Pilot:
         depth_force_n = self.depth_axis.update(
             sp.depth_m - est.depth_m, est.vz_mps, dt_s, self._granted[0]
         )
+        at_top = sp.mode is Mode.SURFACE and est.depth_m < sp.depth_m + SURFACE_NEAR_M
+        depth_limited = at_top and depth_force_n < -SURFACE_HOLD_FORCE_N
+        if depth_limited:
+            depth_force_n = -SURFACE_HOLD_FORCE_N
         # Yaw grows counter-clockwise, compass heading clockwise: the yaw error is minus the
         # heading error, taken the short way round.
         yaw_error_rad = -math.radians(wrap_deg(sp.heading_deg - est.heading_deg))
@@ -105,7 +115,7 @@ class Pilot:
         result = allocate(p.mixing, layers, self._cap_radps)
         throttles = self._throttles(result.pair_inputs_radps)
         d_scale, h_scale, pl_scale = result.scales
-        self._granted = (d_scale >= 1.0 - 1e-9, h_scale >= 1.0 - 1e-9)
+        self._granted = (d_scale >= 1.0 - 1e-9 and not depth_limited, h_scale >= 1.0 - 1e-9)
         return PilotOutput(
             throttles=throttles,
             depth_force_n=depth_force_n,

@@ -3,10 +3,11 @@
 Part: Succorfish Nanomodem v3, NM3 firmware (hardware.md section 7 for the protocol, section 2 for
 serial + asyncio). A reader thread around ``serial.Serial.read()`` hands bytes to the event loop
 with ``call_soon_threadsafe`` (works with any pyserial URL and a pty); commands are written in one
-``write()``. When the device disappears, pending commands fail with LinkError and the driver
-reopens it every ~1 s from a loop timer until it is back. All timing uses the event loop's clock,
-so the driver also runs in a virtual-time loop (there, prefer the in-process ByteStream port: a
-reader thread's bytes arrive in real time).
+``write()``. An in-process ByteStream is drained from loop callbacks instead, and read every 0.2 s
+so that a vanished one is noticed with nothing written. When the device disappears, pending
+commands fail with LinkError and the driver reopens it every ~1 s from a loop timer until it is
+back. All timing uses the event loop's clock, so the driver also runs in a virtual-time loop
+(there, prefer the in-process ByteStream port: a reader thread's bytes arrive in real time).
 """
 
 import asyncio
@@ -55,6 +56,8 @@ TX_GUARD_S = 0.05
 REOPEN_INTERVAL_S = 1.0
 RECEIVED_QUEUE_N = 64
 _READ_TIMEOUT_S = 0.2
+_STREAM_POLL_S = 0.2
+"""A ByteStream is read at least this often, s: a vanished device says so only when touched."""
 _WRITE_TIMEOUT_S = 1.0
 
 
@@ -149,36 +152,60 @@ class _SerialPort:
 
 
 class _StreamPort:
-    """A ByteStream; output is drained from a loop callback so the device never re-enters us."""
+    """A ByteStream; output is drained from a loop callback so the device never re-enters us.
+
+    Besides each listener call it is drained every _STREAM_POLL_S, the stand-in for the serial
+    reader thread's endless read: a vanished device calls no listener, it only fails when read.
+    """
 
     def __init__(
         self,
         stream: ByteStream,
         loop: asyncio.AbstractEventLoop,
         on_bytes: Callable[[bytes], None],
+        on_lost: Callable[[Exception], None],
     ) -> None:
         self._stream = stream
         self._loop = loop
         self._on_bytes = on_bytes
+        self._on_lost = on_lost
         self._open = False
+        self._poll: asyncio.TimerHandle | None = None
 
     def open(self) -> None:
         self._open = True
         self._stream.set_listener(self._schedule_drain)
         self._schedule_drain()
+        self._poll = self._loop.call_later(_STREAM_POLL_S, self._poll_drain)
 
     def write(self, data: bytes) -> None:
         self._stream.write(data)
 
     def close(self) -> None:
         self._open = False
+        if self._poll is not None:
+            self._poll.cancel()
+            self._poll = None
         self._stream.set_listener(None)
 
     def _schedule_drain(self) -> None:
         self._loop.call_soon(self._drain)
 
+    def _poll_drain(self) -> None:
+        self._drain()
+        if self._open:
+            self._poll = self._loop.call_later(_STREAM_POLL_S, self._poll_drain)
+
     def _drain(self) -> None:
-        if self._open and (data := self._stream.read_available()):
+        if not self._open:
+            return
+        try:
+            data = self._stream.read_available()
+        except (serial.SerialException, OSError) as err:
+            # Runs as a loop callback: report the loss as the reader thread does, never raise.
+            self._on_lost(err)
+            return
+        if data:
             self._on_bytes(data)
 
 
@@ -352,6 +379,10 @@ class Nanomodem:
             self._waiters.remove(waiter)
         if not waiter.future.done():
             waiter.future.cancel()
+        elif not waiter.future.cancelled():
+            # A link loss fails every waiter, also one nobody awaits (a failed write's own, a
+            # ranged command's result): mark its error seen, or asyncio logs it as never retrieved.
+            waiter.future.exception()
 
     async def _await(self, waiter: _Waiter, timeout_s: float, what: str) -> Reply:
         try:
@@ -420,7 +451,10 @@ class Nanomodem:
             port = _SerialPort(self._port_spec, self._baudrate, on_bytes, on_lost)
         else:
             port = _StreamPort(
-                self._port_spec, self._loop, lambda data: self._on_port_bytes(generation, data)
+                self._port_spec,
+                self._loop,
+                lambda data: self._on_port_bytes(generation, data),
+                lambda err: self._link_lost(generation, err),
             )
         try:
             port.open()

@@ -1,0 +1,158 @@
+"""Soak: hours of random operator commands and random part faults on the simulated robot.
+
+    python -m hw_sim.soak [--seeds 1 2 3] [--hours 2]
+
+Each seed builds a random scenario (commands every 20..120 s from the whole command set, a fault
+on a random part every 1..6 min, from 0.2 s to 20 s long), runs it, and checks what the issue
+asks of a long unattended run: the daemon never stops with an error (no exception escapes, no
+task dies), the event loop reports no error, every failsafe of the summary is in events.jsonl,
+and the process's resident memory grows by less than 5 MB between 10 % and 100 % of the run.
+Prints one line per seed and exits 1 if any check fails. A measurement, not a unit test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hw_sim.faults import FAULT_KINDS
+from hw_sim.runner import run_scenario
+from hw_sim.scenario import parse_scenario
+from hw_sim.world import FAULT_DEVICES
+
+MEMORY_GROWTH_LIMIT_MB = 5.0
+_PAGE_BYTES = 4096
+
+
+def _rss_mb() -> float:
+    """Resident set size of this process, MB (Linux /proc)."""
+    pages = int(Path("/proc/self/statm").read_text().split()[1])
+    return pages * _PAGE_BYTES / 1e6
+
+
+def random_command(rng: np.random.Generator, at_s: float) -> dict[str, Any]:
+    """One operator command, mostly sensible, sometimes refused (that is part of the soak)."""
+    pick = rng.integers(0, 12)
+    c: dict[str, Any] = {"at_s": round(at_s, 1)}
+    match int(pick):
+        case 0:
+            c |= {"cmd": "depth", "depth_m": round(float(rng.uniform(0.8, 2.2)), 2)}
+        case 1:
+            c |= {"cmd": "heading", "heading_deg": round(float(rng.uniform(0, 360)), 1)}
+        case 2:
+            c |= {"cmd": "rotate", "delta_deg": round(float(rng.uniform(-400, 400)), 1)}
+        case 3:
+            c |= {"cmd": "accel", "x_mps2": round(float(rng.uniform(-0.01, 0.01)), 4)}
+            c |= {"y_mps2": round(float(rng.uniform(-0.01, 0.01)), 4)}
+            if rng.random() < 0.5:
+                c["duration_s"] = round(float(rng.uniform(5, 90)), 1)
+        case 4:
+            c |= {"cmd": "hold"}
+        case 5:
+            c |= {"cmd": "clear"}
+        case 6:
+            c |= {"cmd": "status"}
+        case 7:
+            c |= {"cmd": "mission", "mission": str(rng.choice(["square", "straight", "crawl"]))}
+        case 8:
+            c |= {"cmd": "mission_abort"}
+        case 9:
+            c |= {"cmd": "motors", "throttles": {6: -0.5, 8: -0.5, 10: 0.5, 12: 0.5}}
+        case 10:
+            c |= {"cmd": "stop"}
+        case _:
+            c |= {"cmd": "surface"}
+    return c
+
+
+def random_scenario(seed: int, hours: float) -> dict[str, Any]:
+    """A scenario mapping: random commands and faults over `hours`, errors never scored."""
+    rng = np.random.default_rng([seed, 0x50AC])
+    duration_s = hours * 3600.0
+    commands = [{"at_s": 0, "cmd": "hold"}]
+    t = float(rng.uniform(20, 120))
+    while t < duration_s - 10.0:
+        commands.append(random_command(rng, t))
+        t += float(rng.uniform(20, 120))
+    events = []
+    t = float(rng.uniform(60, 360))
+    while t < duration_s - 30.0:
+        device = str(rng.choice(FAULT_DEVICES))
+        kinds = [k for k in FAULT_KINDS if k != "hang"]  # a hang is the loop-stall scenario's
+        events.append(
+            {
+                "at_s": round(t, 1),
+                "fault": {
+                    "device": device,
+                    "kind": str(rng.choice(kinds)),
+                    "duration_s": round(float(rng.choice([0.2, 1.0, 5.0, 20.0])), 1),
+                },
+            }
+        )
+        t += float(rng.uniform(60, 360))
+    return {
+        "name": f"soak-{seed}",
+        "duration_s": duration_s,
+        "seed": seed,
+        "start": {"depth_m": 1.5, "heading_deg": float(rng.uniform(0, 360))},
+        "commands": commands,
+        "events": events,
+        "score_from_s": duration_s,  # a soak scores nothing: it checks survival
+    }
+
+
+def soak(seed: int, hours: float, log_dir: Path) -> tuple[bool, str]:
+    """Run one random soak; (passed, one line with its figures)."""
+    data = random_scenario(seed, hours)
+    scn = parse_scenario(data, f"soak seed {seed}")
+    rss: dict[int, float] = {}
+
+    def progress(done_s: float, total_s: float) -> None:
+        rss[round(10 * done_s / total_s)] = _rss_mb()
+
+    s = run_scenario(scn, log_dir=log_dir, progress=progress)
+    rss[10] = _rss_mb()
+    events = [json.loads(line) for line in (Path(s["log"]).parent / "events.jsonl").open()]
+    logged = [e for e in events if e["kind"] == "failsafe"]
+    growth_mb = rss[10] - rss.get(1, rss[10])
+    problems = []
+    if s["loop_errors"]:
+        problems.append(f"event loop errors: {s['loop_errors'][:3]}")
+    if len(logged) != len(s["failsafes"]):
+        problems.append(f"{len(s['failsafes'])} failsafes, {len(logged)} in events.jsonl")
+    if growth_mb >= MEMORY_GROWTH_LIMIT_MB:
+        problems.append(f"memory grew {growth_mb:.1f} MB")
+    faults = sum(1 for e in data["events"])
+    kinds = sorted({f["kind"] for f in s["failsafes"]})
+    line = (
+        f"seed {seed}: {hours:g} h simulated in {s['wall_s']:.0f} s, {len(data['commands'])} "
+        f"commands ({s['link']['acked']} answered), {faults} faults, {len(s['failsafes'])} "
+        f"failsafes {kinds}, fault/recovered events {sum(e['kind'] == 'fault' for e in events)}/"
+        f"{sum(e['kind'] == 'recovered' for e in events)}, memory growth {growth_mb:+.1f} MB"
+        + (f"; FAILED: {'; '.join(problems)}" if problems else "; ok")
+    )
+    return not problems, line
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
+    parser.add_argument("--hours", type=float, default=2.0)
+    args = parser.parse_args()
+    ok = True
+    with tempfile.TemporaryDirectory() as tmp:
+        for seed in args.seeds:
+            passed, line = soak(seed, args.hours, Path(tmp))
+            print(line, flush=True)
+            ok &= passed
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
