@@ -25,8 +25,10 @@ from zodiaq_fw.link.keyfile import SequenceStore
 
 log = logging.getLogger(__name__)
 
-# The modem's `$?` is local (serial only, no air time): the supply voltage is refreshed this often.
-SUPPLY_POLL_S = 30.0
+# The modem's `$?` is local (serial only, no air time): it is asked this often, which refreshes
+# the supply voltage and shows a modem that answers E, says nothing or talks nonsense (s).
+HEALTH_POLL_S = 1.0
+RETRY_POLL_S = 0.2  # after a failed poll: soon, so a modem back from a fault is seen at once
 # The surface sends with an acknowledged unicast: our modem answers it on its own with a 0.105 s
 # ack packet, and refuses to transmit (`E`) until that is in the water. Reply after it.
 REPLY_DELAY_S = 0.2
@@ -74,11 +76,12 @@ class CommandLink:
         self.executed_frames: deque[bytes] = deque(maxlen=1000)  # newest executed, for diagnosis
         self.last_contact_s: float | None = None  # loop time of the last authenticated frame
         self.supply_v: float | None = None
+        self.modem_problem = ""  # why the last health poll failed ("" when the modem answered)
 
     async def run(self) -> None:
         """Serve frames until cancelled; a bad frame or a modem hiccup never ends the task."""
         await self.modem.open()
-        poll = asyncio.create_task(self._poll_supply())
+        poll = asyncio.create_task(self._poll_health())
         try:
             queue = self.modem.received()
             while True:
@@ -140,10 +143,17 @@ class CommandLink:
             self.stats.replies_failed += 1
             log.warning("reply not sent: %s", err)
 
-    async def _poll_supply(self) -> None:
+    @property
+    def up(self) -> bool:
+        """The modem's port is open and its last health poll was answered."""
+        return self.modem.up and not self.modem_problem
+
+    async def _poll_health(self) -> None:
         while True:
             try:
                 self.supply_v = (await self.modem.status()).supply_v
             except LinkError as err:
-                log.debug("modem status: %s", err)
-            await asyncio.sleep(SUPPLY_POLL_S)
+                self.modem_problem = str(err)
+            else:
+                self.modem_problem = ""
+            await asyncio.sleep(RETRY_POLL_S if self.modem_problem else HEALTH_POLL_S)

@@ -14,7 +14,6 @@ import logging
 import math
 import signal
 from collections.abc import Awaitable, Callable, Mapping
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -67,8 +66,12 @@ HEALTH_CHECK_S = 1.0
 # A part that fails this many reads (or gives this many implausible samples) in a row is set up
 # again before the next read.
 RECOVER_AFTER = 2
-# A HAT that fails this many health checks in a row (>= HEALTH_CHECK_S apart) is lost.
-HAT_LOST_AFTER = 2
+# A failing part is read again after this, not a whole period later (s).
+RETRY_S = 0.2
+# A failing HAT is checked this often (s), and lost once it has failed for HAT_LOST_S: a short
+# fault is ridden through, a brown-out is set up again within a tenth of a second of answering.
+HAT_RETRY_S = 0.1
+HAT_LOST_S = 1.0
 # Hull temperature and humidity older than this are not used by the safety rules (s).
 ENV_MAX_AGE_S = 10.0
 # The file in the state directory that says a dive is in progress (removed on a clean stop).
@@ -140,13 +143,6 @@ def estimator_params(cfg: Config) -> EstimatorParams:
     )
 
 
-@dataclass
-class _EnvSample:
-    temp_c: float
-    rh_pct: float
-    t_s: float
-
-
 class Daemon:
     """One run of the firmware on a platform; commands arrive through `execute` (the link)."""
 
@@ -165,8 +161,6 @@ class Daemon:
         self.motors = MotorOutput(cfg, platform)
         self.watchdog = LoopWatchdog(self.motors.stop_now, cfg.safety.loop_stall_s)
         self.state_dir = Path(cfg.sensors.depth.zero_file).parent
-        self.zero: DepthZero | None = None
-        self._env: _EnvSample | None = None
         self._env_new = False
         self._est: Estimate | None = None
         self._last_out: PilotOutput | None = None
@@ -178,13 +172,13 @@ class Daemon:
         self._stop_reason = ""
         self._killed = False
         self._faults: set[str] = set()  # parts with an unresolved fault (reported once)
-        self._hat_failures = dict.fromkeys(HAT_PARTS, 0)
+        self._hat_failing_since: dict[str, float] = {}
         self._hats_lost: set[int] = set()
-        self._modem_up: bool | None = None
         self._loop_stalled = False
         self._unclean_start = False
         self._dive_marked = False
         self._next_mode_check_s = -math.inf
+        self._mag_calibrated = cfg.sensors.imu.heading_source != "fusion"
         self._background: set[asyncio.Task[None]] = set()
         self._notify = SystemdNotifier()
         self.events: EventLog | None = None
@@ -339,7 +333,7 @@ class Daemon:
         await self.depth_sensor.start()
         now_unix_s = self.platform.wall_time()
         if depth_cfg.surface_pressure_pa is not None:
-            self.zero = DepthZero(depth_cfg.surface_pressure_pa, now_unix_s)
+            zero = DepthZero(depth_cfg.surface_pressure_pa, now_unix_s)
         else:
             measured_pa = await self.depth_sensor.mean_pressure(depth_cfg.zero_samples)
             safety = self.cfg.safety
@@ -353,8 +347,8 @@ class Daemon:
             if choice.keep:
                 await self._keep_zero(choice.zero)
             self._event("zero", choice.note, level="warning" if choice.doubtful else "info")
-            self.zero = choice.zero
-        self.estimator.set_zero(self.zero.pressure_pa)
+            zero = choice.zero
+        self.estimator.set_zero(zero)
         await self.imu.start()
         await self.env.start()
 
@@ -438,16 +432,20 @@ class Daemon:
         return f"BNO055 sample rejected: {reason}" if reason else ""
 
     async def _imu_mode_ok(self, now_s: float) -> bool:
+        """Once a second: the mode register, and the chip's magnetometer calibration when the
+        heading comes from its fusion (the magnetometer source uses the config's hard iron)."""
         if now_s < self._next_mode_check_s:
             return True
         self._next_mode_check_s = now_s + HEALTH_CHECK_S
+        if self.cfg.sensors.imu.heading_source == "fusion":
+            self._mag_calibrated = await self.imu.mag_calibrated()
         return await self.imu.mode_ok()
 
     async def _read_env(self, failures: int) -> str:
         temp_c, rh_pct = await self.env.read()
-        self._env = _EnvSample(temp_c, rh_pct, asyncio.get_running_loop().time())
-        self._env_new = True
-        return ""
+        reason = self.estimator.add_env(temp_c, rh_pct, asyncio.get_running_loop().time())
+        self._env_new = not reason
+        return f"SHT31 sample rejected: {reason}" if reason else ""
 
     async def _sensor_task(
         self, part: str, read: Callable[[int], Awaitable[str]], rate_hz: float
@@ -469,7 +467,8 @@ class Daemon:
                 was_recovering, failures = failures >= RECOVER_AFTER, 0
                 set_up = " (set up again)" if was_recovering else ""
                 self._recovered(part, f"{part} answers again{set_up}")
-            next_s = max(next_s + period_s, loop.time())
+            # A failing part is tried again soon, not a whole (SHT31: 2 s) period later.
+            next_s = max(next_s + (min(period_s, RETRY_S) if failures else period_s), loop.time())
             await asyncio.sleep(next_s - loop.time())
 
     async def _health_task(self) -> None:
@@ -477,35 +476,40 @@ class Daemon:
         the modem's state."""
         assert self.motors.bank is not None
         addresses = self.motors.bank.hat_addresses
+        loop = asyncio.get_running_loop()
+        next_s = dict.fromkeys(HAT_PARTS, loop.time())
         while True:
+            now = loop.time()
             for part, address in zip(HAT_PARTS, addresses):
-                await self._check_hat(part, address)
+                if now >= next_s[part]:
+                    failing = not await self._check_hat(part, address, now)
+                    next_s[part] = now + (HAT_RETRY_S if failing else HEALTH_CHECK_S)
             if self.link is not None:
-                up = self.link.modem.up
-                if up != self._modem_up:
-                    if up:
-                        self._recovered("modem", "modem link up")
-                    else:
-                        self._fault("modem", "modem link down (serial port)", level="error")
-                    self._modem_up = up
-            await asyncio.sleep(HEALTH_CHECK_S)
+                problem = self.link.modem_problem or ("" if self.link.modem.up else "port lost")
+                if problem:
+                    self._fault("modem", f"Nanomodem: {problem}", level="error")
+                else:
+                    self._recovered("modem", "Nanomodem answers again")
+            await asyncio.sleep(HAT_RETRY_S)
 
-    async def _check_hat(self, part: str, address: int) -> None:
+    async def _check_hat(self, part: str, address: int, now: float) -> bool:
+        """One HAT's health check; False while it fails (lost after HAT_LOST_S of that)."""
         try:
             result = await self.motors.check_hat(address)
         except HardwareError as err:
-            self._hat_failures[part] += 1
             self._fault(part, str(err), level="error")
-            if self._hat_failures[part] >= HAT_LOST_AFTER:
+            failing_since = self._hat_failing_since.setdefault(part, now)
+            if now - failing_since >= HAT_LOST_S:
                 self._hats_lost.add(address)
-            return
-        self._hat_failures[part] = 0
+            return False
+        self._hat_failing_since.pop(part, None)
         self._hats_lost.discard(address)
         if result == "reinit":
             self._fault(part, f"motor HAT {address:#04x} had lost its set-up (brown-out?)")
             self._recovered(part, f"motor HAT {address:#04x} set up again")
         else:
             self._recovered(part, f"motor HAT {address:#04x} answers again")
+        return True
 
     # -- control ---------------------------------------------------------------------------
     async def _control_task(self) -> None:
@@ -524,7 +528,7 @@ class Daemon:
         """What the safety rules and the pre-arm checks see now."""
         e = self.estimator
         since = self._ready_s if self._ready_s is not None else now  # nothing is late before
-        env = self._env
+        env = e.env
         env_fresh = env is not None and now - env.t_s <= ENV_MAX_AGE_S
         link = self.link
         if link is None:
@@ -542,7 +546,8 @@ class Daemon:
             armed_s=self.helm.armed_s(now),
             hats_lost=tuple(sorted(self._hats_lost)),
             loop_stalled=self._loop_stalled,
-            zero_age_s=None if self.zero is None else self.zero.age_s(self.platform.wall_time()),
+            mag_calibrated=self._mag_calibrated,
+            zero_age_s=None if e.zero is None else e.zero.age_s(self.platform.wall_time()),
             link_key_loaded=link is not None,
             env_sample_new=self._env_new,
         )
@@ -629,9 +634,9 @@ class Daemon:
         surface_pa = self.estimator.recent_surface_pressure()
         if surface_pa is None:
             return False
-        self.estimator.set_zero(surface_pa)
-        self.zero = DepthZero(surface_pa, self.platform.wall_time())
-        self._spawn(self._keep_zero(self.zero))
+        zero = DepthZero(surface_pa, self.platform.wall_time())
+        self.estimator.set_zero(zero)
+        self._spawn(self._keep_zero(zero))
         self._event("zero", f"depth zeroed at {surface_pa:.0f} Pa by command")
         return True
 
@@ -657,7 +662,7 @@ class Daemon:
             return HEALTH_CODES["degraded" if part in self._faults else "ok"]
 
         e = self.estimator
-        env_t = self._env.t_s if self._env is not None else since
+        env_t = e.env.t_s if e.env is not None else since
         assert self.motors.bank is not None
         health: dict[str, int | None] = {
             "health_ms5837": code("ms5837", now - max(e.depth_valid_s, since) >= lost_s),
@@ -666,9 +671,7 @@ class Daemon:
         }
         for part, address in zip(HAT_PARTS, self.motors.bank.hat_addresses):
             health[f"health_{part}"] = code(part, address in self._hats_lost)
-        health["health_modem"] = (
-            None if self.link is None else code("modem", not self.link.modem.up)
-        )
+        health["health_modem"] = None if self.link is None else code("modem", not self.link.up)
         return health
 
     def _log_tick(
@@ -676,7 +679,7 @@ class Daemon:
     ) -> None:
         """One telemetry row; thr_* are the commanded throttles, driven_mask what reached the
         HATs (the driver's cache is NaN where a write failed)."""
-        env = self._env
+        env = self.estimator.env
         driven = self.motors.last_throttles
         closed_loop = sp.mode in (Mode.HOLD, Mode.SURFACE)
         row: dict[str, Any] = {

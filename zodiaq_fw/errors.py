@@ -39,7 +39,3 @@ class FrameError(LinkError, ValueError):
 
 class AuthError(LinkError):
     """A frame failed authentication or replay protection, or the key is unusable."""
-
-
-class SafetyError(ZodiaqError):
-    """A safety rule refused an action."""

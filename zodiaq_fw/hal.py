@@ -28,6 +28,7 @@ from zodiaq_fw.drivers.motors import MotorBank, MotorWiring
 from zodiaq_fw.drivers.ms5837 import MS5837
 from zodiaq_fw.drivers.nanomodem import ByteStream
 from zodiaq_fw.drivers.sht31 import SHT31Env
+from zodiaq_fw.errors import ActuatorWriteError
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
@@ -195,6 +196,12 @@ class ImuSensor:
         assert self.driver is not None, "start() first"
         await self._platform.worker.call(self.driver.reconfigure)
 
+    async def mag_calibrated(self) -> bool:
+        """The chip's own magnetometer calibration is complete (level 3), for fusion headings."""
+        assert self.driver is not None, "start() first"
+        *_, mag = await self._platform.worker.call(self.driver.calibration_status)
+        return mag == 3
+
 
 class EnvSensor:
     """SHT31 hull temperature and humidity (water inside the hull raises the humidity)."""
@@ -260,6 +267,11 @@ class MotorOutput:
         if address not in self.bank.missing and await worker.call(self.bank.hat_ok, address):
             return "ok"
         await worker.call(self.bank.setup_hat, address)
+        if not await worker.call(self.bank.hat_ok, address):
+            raise ActuatorWriteError(
+                f"motor HAT (PCA9685) @{address:#04x}: set up again, but it does not hold its "
+                "registers (stuck?)"
+            )
         return "reinit"
 
     @property

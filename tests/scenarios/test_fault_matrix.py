@@ -9,9 +9,6 @@ One scenario (hold at 1.5 m, turn to 30 deg, keep holding) takes one fault at FA
 are made relative to the fault from the run's own logs: events.jsonl and telemetry.csv are both in
 loop time, and the fault went in at the `ready` event's time + FAULT_AT_S. Each case runs once and
 is shared by the tests that look at it (72 runs, about 100 s of wall time on one core).
-
-Cases marked xfail(strict=True) are wrong today; each reason names the anomaly. A fix makes its
-case pass, and then the strict xfail fails until the mark is removed.
 """
 
 from __future__ import annotations
@@ -33,6 +30,8 @@ from hw_sim.chips.sht31 import SimSHT31
 from hw_sim.runner import run_scenario
 from hw_sim.scenario import load_scenario
 from hw_sim.world import SimWorld
+from zodiaq_fw.command_link import RETRY_POLL_S
+from zodiaq_fw.drivers.nanomodem import ACK_TIMEOUT_S
 from zodiaq_fw.logs import read_telemetry
 
 DEVICES = ("ms5837", "bno055", "sht31", "hat0", "hat1", "hat2", "modem")
@@ -237,8 +236,9 @@ WANT_LONG: dict[str, list[tuple[str, str]]] = {
 
 def _want_long(device: str, kind: str) -> list[tuple[str, str]]:
     if device in HATS:
-        # A HAT that does not answer twice in a row is lost; garbage and stuck answer.
-        return [("motor_hat_lost", "SURFACE")] if kind in ("nack", "gone", "reset") else []
+        # A HAT that fails its read-back for 1 s is lost: one that does not answer, one that
+        # does not take writes (stuck), one whose two read-backs disagree (garbage).
+        return [("motor_hat_lost", "SURFACE")]
     return WANT_LONG[device]
 
 
@@ -258,26 +258,7 @@ def test_long_fault_fires_the_right_failsafe(
     )
 
 
-_NOT_SEEN_MODEM = (
-    "modem fault unseen: nothing talks to the modem in the window (the only poll is the 30 s "
-    "supply `$?`, whose failure is logged at debug level) and the health task only logs changes "
-    "of Nanomodem.up, which a modem answering E/garbage/nothing never clears"
-)
-_NOT_SEEN_STUCK_HAT = (
-    "stuck HAT unseen: the health check reads back only MODE1 and PRE_SCALE, which a frozen "
-    "PCA9685 still returns right; it ignores the LED registers, so frozen outputs pass"
-)
-LONG_LOGGED_XFAIL = {
-    ("sht31", "stuck"): (
-        "stuck SHT31 unseen: it returns its last measurement with a valid CRC and the daemon has "
-        "no frozen-data check for it (MS5837 and BNO055 have one)"
-    ),
-    **{(hat, "stuck"): _NOT_SEEN_STUCK_HAT for hat in HATS},
-    **{("modem", kind): _NOT_SEEN_MODEM for kind in ("nack", "stuck", "garbage", "reset")},
-}
-
-
-@pytest.mark.parametrize(("device", "kind"), list(_cases(KINDS, LONG_LOGGED_XFAIL)))
+@pytest.mark.parametrize(("device", "kind"), list(_cases(KINDS, {})))
 def test_long_fault_is_logged_and_recovered(
     run: Callable[..., Outcome], device: str, kind: str
 ) -> None:
@@ -294,23 +275,7 @@ def test_long_fault_is_logged_and_recovered(
     )
 
 
-@pytest.mark.parametrize(
-    "hat",
-    [
-        pytest.param(
-            hat,
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason=(
-                    "garbage read-back taken for a brown-out: the HAT is re-initialised every "
-                    "health check, and the PCA9685 init's read-modify-write of MODE1 writes "
-                    "garbage back (SLEEP set), so motors that were fine stop for up to 1 s"
-                ),
-            ),
-        )
-        for hat in HATS
-    ],
-)
+@pytest.mark.parametrize("hat", HATS)
 def test_hat_garbage_does_not_switch_its_motors_off(run: Callable[..., Outcome], hat: str) -> None:
     o = run(hat, "garbage", LONG_S)
     asleep = o.hat_asleep_s[hat]
@@ -329,19 +294,7 @@ RESET_CASES = [
     # The BNO055 boots for 0.65 s: a reset as long as its boot.
     pytest.param("bno055", 0.7, FAULT_AT_S, id="bno055-0.7s"),
     # The SHT31 read at +0.1 s fails; the next read is 2 s later.
-    pytest.param(
-        "sht31",
-        SHORT_S,
-        FAULT_AT_S + 1.82,
-        id="sht31-0.2s-read-in-window",
-        marks=pytest.mark.xfail(
-            strict=True,
-            reason=(
-                "SHT31 recovery waits for its next 0.5 Hz read: 'recovered' 1.9 s after it "
-                "answers; _sensor_task does not retry sooner after a failure"
-            ),
-        ),
-    ),
+    pytest.param("sht31", SHORT_S, FAULT_AT_S + 1.82, id="sht31-0.2s-read-in-window"),
 ]
 
 
@@ -356,10 +309,13 @@ def test_reset_is_set_up_again_and_holds(
         assert faults, f"{o.shown()}\nwant a 'fault' event for {device}, got none"
     if faults:
         back = [t for t in o.of("recovered", device) if t >= o.answers_s]
-        limit = o.answers_s + RESET_SET_UP_S
+        # The modem needs no set-up; its health poll sent during the reset is only given up
+        # after ACK_TIMEOUT_S, and the next one follows RETRY_POLL_S later.
+        extra_s = ACK_TIMEOUT_S + RETRY_POLL_S if device == "modem" else 0.0
+        limit = o.answers_s + RESET_SET_UP_S + extra_s
         assert back and back[0] <= limit, (
-            f"{o.shown()}\nwant 'recovered' for {device} by {limit:.2f} s ({RESET_SET_UP_S} s "
-            f"after it answers at {o.answers_s:.2f} s), got {o.of('recovered', device)}"
+            f"{o.shown()}\nwant 'recovered' for {device} by {limit:.2f} s (it answers at "
+            f"{o.answers_s:.2f} s), got {o.of('recovered', device)}"
         )
     depth = o.max_after(o.depth_err_m)
     assert depth <= DEPTH_HELD_M, f"{o.case}: want depth error <= {DEPTH_HELD_M} m, got {depth:.4f}"

@@ -29,5 +29,7 @@ def test_half_an_hour_of_random_commands_and_faults_survives(tmp_path: Path) -> 
     assert s["loop_errors"] == [], s["loop_errors"]
     events = [json.loads(line) for line in (Path(s["log"]).parent / "events.jsonl").open()]
     assert sum(e["kind"] == "failsafe" for e in events) == len(s["failsafes"])
-    assert not any(e["kind"] == "crash" for e in events), [e for e in events if e["kind"] == "crash"]
+    assert not any(e["kind"] == "crash" for e in events), [
+        e for e in events if e["kind"] == "crash"
+    ]
     assert sum(e["kind"] == "fault" for e in events) > 0, "want the faults to have been noticed"

@@ -41,6 +41,10 @@ def test_fusion_heading_option_holds_heading(tmp_path: Path) -> None:
     (step,) = s["steps"]
     assert step["settle_s"] is not None and step["settle_s"] <= 22.0, step
     assert s["heading_err_max_deg"] <= 3.0
+    # The fused heading needs the chip's magnetometer calibration (3 s of fusion here): the
+    # first hold comes before it and is refused by the pre-arm check; the heading at 10 s is not.
+    replies = [(e["command"], e["reply"]) for e in s["link"]["exchanges"]]
+    assert replies == [("hold", "NAK PREARM_IMU"), ("heading", "ACK")], replies
 
 
 @pytest.mark.parametrize(

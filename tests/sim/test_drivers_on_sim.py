@@ -20,6 +20,7 @@ from hw_sim.chips.ms5837 import SimMS5837
 from hw_sim.chips.pca9685 import SimPCA9685
 from hw_sim.chips.sht31 import SimSHT31
 from hw_sim.i2c_bus import SimI2CBus
+from zodiaq_fw.control.depth_zero import DepthZero
 from zodiaq_fw.control.estimation import Estimator, EstimatorParams
 from zodiaq_fw.drivers.bno055 import BNO055Imu
 from zodiaq_fw.drivers.motors import MotorBank, default_wiring
@@ -128,7 +129,7 @@ def test_ms5837_depth_after_zeroing(bus: SimI2CBus, clock: FakeClock) -> None:
             fresh_s=1.0,
         )
     )
-    estimator.set_zero(surface_pa)
+    estimator.set_zero(DepthZero(surface_pa, None))
     truth[0] = (101_000.0 + 997.0 * 9.80665 * 1.5, 15.0)
     pressure_pa, _ = _ms5837_sample(sensor, clock)
     depth_m = estimator.depth_of(pressure_pa)

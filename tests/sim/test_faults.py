@@ -566,7 +566,7 @@ def test_modem_stuck_swallows_commands_and_hears_nothing() -> None:
                 await ln.robot.status()
             assert await ln.surface.unicast_ack(7, b"anyone?") is None, "want #TO: no ack"
             assert ln.robot.received().empty(), "want nothing printed by a stuck modem"
-            await asyncio.sleep(10.0 - (ln.loop.time() - t0))
+            await asyncio.sleep(10.0 - (ln.loop.time() - t0) + 1e-6)  # past the window
             assert (await ln.robot.status()).address == 7
             range_m = await ln.surface.unicast_ack(7, b"back?")
             assert range_m is not None and abs(range_m - 50.0) < 0.05, f"got {range_m}"
@@ -623,7 +623,9 @@ def test_modem_gone_is_a_vanished_serial_device_then_back() -> None:
             await asyncio.sleep(2.0)
             with pytest.raises(serial.SerialException):
                 ln.robot_modem.read_available()
-            with pytest.raises(LinkError, match="write failed"):
+            # The driver's stream poll has already seen the device vanish (link down), or the
+            # write finds out.
+            with pytest.raises(LinkError, match="link down|write failed"):
                 await ln.robot.status()
             assert not ln.robot.up
             await asyncio.sleep(5.0)

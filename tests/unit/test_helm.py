@@ -208,6 +208,4 @@ def test_an_unclean_restart_fired_by_the_caller_surfaces() -> None:
     h, _ = helm()
     h.fire(FailsafeKind.UNCLEAN_RESTART, Action.SURFACE, "restarted at 1.80 m", 0.0)
     sp = h.step(0.05, est(1.8), snap(0.05))
-    assert sp.mode is Mode.SURFACE and [f.kind for f in h.firings] == [
-        FailsafeKind.UNCLEAN_RESTART
-    ]
+    assert sp.mode is Mode.SURFACE and [f.kind for f in h.firings] == [FailsafeKind.UNCLEAN_RESTART]

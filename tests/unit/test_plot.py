@@ -135,7 +135,10 @@ def test_plot_main_missing_file(tmp_path: Path, capsys: pytest.CaptureFixture[st
         ("", "empty file"),
         (",".join(TELEMETRY_COLUMNS) + "\n", "no telemetry rows"),
         (
-            ",".join(TELEMETRY_COLUMNS) + "\n0,HOLD,deep" + "," * (len(TELEMETRY_COLUMNS) - 3) + "\n",
+            ",".join(TELEMETRY_COLUMNS)
+            + "\n0,HOLD,deep"
+            + "," * (len(TELEMETRY_COLUMNS) - 3)
+            + "\n",
             "'deep' is not a number",
         ),
     ],

@@ -24,6 +24,7 @@ from zodiaq_fw.control.attitude import (
     tilt_from_accel,
     wrap_deg,
 )
+from zodiaq_fw.control.depth_zero import DepthZero
 
 
 @dataclass
@@ -132,6 +133,11 @@ G_MPS2 = 9.80665
 ACCEL_TOLERANCE_MPS2 = 3.0  # |accel| this far from g is not a slow robot
 MAG_RANGE_UT = (15.0, 80.0)  # the Earth's field anywhere, after hard-iron removal
 IMU_FROZEN_S = 1.0  # every raw axis unchanged this long: a stuck chip
+# Temperature and humidity both exactly unchanged over two 0.5 Hz readings: a stuck SHT31. Its
+# noise is tens of counts on each word, so a live one repeats both about once in a few thousand
+# readings (then one sample is refused, nothing more).
+ENV_FROZEN_S = 2.0
+HULL_TEMP_RANGE_C = (-40.0, 125.0)  # the SHT31's range: outside it the reading is a lie
 
 
 @dataclass(frozen=True)
@@ -155,6 +161,15 @@ class ImuSample(Protocol):
     def gyro_radps(self) -> tuple[float, float, float]: ...
     @property
     def euler_deg(self) -> tuple[float, float, float] | None: ...
+
+
+@dataclass(frozen=True)
+class HullReading:
+    """Temperature (C) and relative humidity (%RH) inside the hull, taken at t_s (loop time)."""
+
+    temp_c: float
+    rh_pct: float
+    t_s: float
 
 
 @dataclass(frozen=True)
@@ -211,7 +226,7 @@ class Estimator:
             params.accel_noise_mps2, params.bias_walk_mps2, params.depth_noise_m
         )
         self.heading_filter = HeadingFilter(params.mag_gain)
-        self.zero_pa: float | None = None
+        self.zero: DepthZero | None = None  # the one owner of the depth zero in the daemon
         self.roll_rad = 0.0
         self.pitch_rad = 0.0
         self.depth_valid_s = -math.inf
@@ -219,22 +234,24 @@ class Estimator:
         self._last_depth: tuple[float, float] | None = None  # (t_s, depth_m) of the last valid
         self._depth_freeze = _Freeze()
         self._imu_freeze = _Freeze()
+        self._env_freeze = _Freeze()
+        self.env: HullReading | None = None  # the last valid hull reading
         self._pressures: list[float] = []
         self._pending_depths: list[float] = []
         self._pending_imu: ImuSample | None = None
 
     # -- inputs ----------------------------------------------------------------------------
-    def set_zero(self, pressure_pa: float) -> None:
-        """Take pressure_pa as depth 0; the depth filter restarts from the next sample."""
-        if not (math.isfinite(pressure_pa) and pressure_pa > 0.0):
-            raise ValueError(f"zero pressure {pressure_pa!r} Pa must be finite and > 0")
-        self.zero_pa = pressure_pa
+    def set_zero(self, zero: DepthZero) -> None:
+        """Take zero.pressure_pa as depth 0; the depth filter restarts from the next sample."""
+        if not (math.isfinite(zero.pressure_pa) and zero.pressure_pa > 0.0):
+            raise ValueError(f"zero pressure {zero.pressure_pa!r} Pa must be finite and > 0")
+        self.zero = zero
         self.depth_filter.x = None
         self._last_depth = None
 
     def depth_of(self, pressure_pa: float) -> float:
-        assert self.zero_pa is not None, "set_zero first"
-        return (pressure_pa - self.zero_pa) / self.p.water_pa_per_m
+        assert self.zero is not None, "set_zero first"
+        return (pressure_pa - self.zero.pressure_pa) / self.p.water_pa_per_m
 
     def add_depth(self, r: DepthReading, t_s: float) -> str:
         """Check and queue one depth reading taken at t_s; returns why it is invalid ("" if ok)."""
@@ -255,6 +272,17 @@ class Estimator:
             return reason
         self.imu_valid_s = t_s
         self._pending_imu = s
+        return ""
+
+    def add_env(self, temp_c: float, rh_pct: float, t_s: float) -> str:
+        """Check one hull reading taken at t_s; returns why it is invalid ("" if ok)."""
+        lo, hi = HULL_TEMP_RANGE_C
+        if not (lo <= temp_c <= hi and 0.0 <= rh_pct <= 100.0):
+            return f"hull {temp_c:.1f} C, {rh_pct:.1f} %RH out of the sensor's range"
+        frozen_s = self._env_freeze.unchanged_for((temp_c, rh_pct), t_s)
+        if frozen_s >= ENV_FROZEN_S:
+            return f"temperature and humidity unchanged for {frozen_s:.0f} s"
+        self.env = HullReading(temp_c, rh_pct, t_s)
         return ""
 
     def recent_surface_pressure(self) -> float | None:
@@ -299,7 +327,7 @@ class Estimator:
         frozen_s = self._depth_freeze.unchanged_for((r.d1, r.d2), t_s)
         if frozen_s >= DEPTH_FROZEN_S:
             return f"raw D1 and D2 unchanged for {frozen_s:.1f} s"
-        if self.zero_pa is None:
+        if self.zero is None:
             return "no depth zero"
         depth_m = self.depth_of(r.pressure_pa)
         deepest_m = self.p.max_depth_m + DEPTH_BEYOND_LIMIT_M

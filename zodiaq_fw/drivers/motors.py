@@ -23,10 +23,21 @@ log = logging.getLogger(__name__)
 
 HAT_ADDRESSES = (0x60, 0x61, 0x62)
 CHANNELS_PER_HAT = 4
-# PCA9685 registers read back for the health check (datasheet 7.3): MODE1 and PRE_SCALE.
+# PCA9685 registers (datasheet 7.3; design/hardware.md section 5).
 _MODE1 = 0x00
+_LED0 = 0x06  # LEDn_ON_L..LEDn_OFF_H at 0x06 + 4n
 _PRE_SCALE = 0xFE
 _MODE1_RESTART = 0x80  # a status bit: reads 1 while a restart is pending, not part of the set-up
+_MODE1_AI = 0x20  # register auto-increment
+_MODE1_SLEEP = 0x10
+_FULL = 0x10  # bit 4 of LEDn_ON_H (full on) / LEDn_OFF_H (full off)
+# 25 MHz / 4096 / 1600 Hz - 1, rounded: MotorKit's 1600 Hz (1526 Hz real).
+_PRESCALE_1600_HZ = 3
+# MotorKit motorN -> (PWM, IN+, IN-) channels of the PCA9685 (adafruit_motorkit).
+_MOTOR_CHANNELS = {1: (8, 9, 10), 2: (13, 11, 12), 3: (2, 3, 4), 4: (7, 5, 6)}
+# A motor's drive read back from the chip matches what was commanded within this (12-bit PWM
+# plus MotorKit's double truncation).
+_READBACK_TOLERANCE = 0.002
 
 
 @dataclass(frozen=True)
@@ -99,8 +110,9 @@ class MotorBank:
         self._dc_motors: list[Any] = [None] * len(self._wiring)
         # NaN = unknown: forces a write. stop_all() makes the cache match the chips from the start.
         self._last: list[float] = [math.nan] * len(self._wiring)
+        # What was last asked of each motor (before polarity), whether or not it reached the chip.
+        self._commanded: list[float | None] = [None] * len(self._wiring)
         self.missing: dict[int, str] = {}  # HAT address -> why it could not be set up
-        self._expected: dict[int, tuple[int, int]] = {}  # HAT -> (MODE1, PRE_SCALE) after set-up
         for address in self.hat_addresses:
             try:
                 self.setup_hat(address)
@@ -117,47 +129,78 @@ class MotorBank:
         return tuple(w.motor for w in self._wiring if w.hat_address == address)
 
     def setup_hat(self, address: int) -> None:
-        """(Re-)initialise one HAT (MODE1, prescaler, PWM pins) and forget what its outputs hold.
+        """(Re-)initialise one HAT (MODE1, prescaler, PWM pins) and rewrite its motors' outputs.
 
-        After a brown-out the chip is asleep with every output off; a fresh MotorKit writes the
-        whole set-up again, and the next set_throttles() rewrites each of its motors.
+        After a brown-out the chip is asleep with every output off. MotorKit's own set-up reads
+        MODE1 and writes it back modified, which turns random read-back bytes into SLEEP or
+        EXTCLK (EXTCLK sticks until a power cycle), so MODE1 and PRE_SCALE are then written as
+        constants: asleep, prescaler, awake with auto-increment.
         """
         hat = f"motor HAT (PCA9685) @{address:#04x} on {self.bus_name}"
         with self._lock:
             try:
                 kit = MotorKit(i2c=self._i2c, address=address)
+                device = I2CDevice(self._i2c, address, probe=False)
+                with device:
+                    device.write(bytes([_MODE1, _MODE1_AI | _MODE1_SLEEP]))
+                    device.write(bytes([_PRE_SCALE, _PRESCALE_1600_HZ]))
+                    device.write(bytes([_MODE1, _MODE1_AI]))
                 for i, w in enumerate(self._wiring):
                     if w.hat_address == address:
                         self._last[i] = math.nan
                         # First access to motorN drives its PWM pin full on (one bus write).
                         self._dc_motors[i] = getattr(kit, f"motor{w.channel}")
-                self._expected[address] = self._read_config(address)
             except ValueError as err:  # I2CDevice's probe: "No I2C device at address"
                 raise DeviceNotFoundError(f"{hat}: no answer") from err
             except OSError as err:
                 raise DeviceNotFoundError(f"{hat}: init failed: {err}") from err
         self.missing.pop(address, None)
+        on_hat = [i for i, w in enumerate(self._wiring) if w.hat_address == address]
+        again = [i for i in on_hat if self._commanded[i] is not None]
+        if again:
+            self._write(again, [t or 0.0 for t in self._commanded], "setup_hat")
 
     def hat_ok(self, address: int) -> bool:
-        """Read back MODE1 and PRE_SCALE: True if the HAT still holds its set-up.
+        """Read the HAT back: True if it holds its set-up and every motor's commanded drive.
 
-        Raises ActuatorWriteError if it does not answer.
+        A mismatch is read twice; two reads that disagree are not a lost set-up but a bus that
+        lies, and raise ActuatorWriteError, as does a HAT that does not answer.
         """
+        hat = f"motor HAT (PCA9685) @{address:#04x} on {self.bus_name}"
         with self._lock:
             try:
-                return self._read_config(address) == self._expected.get(address)
+                first = self._read_back(address)
+                if self._holds(address, first):
+                    return True
+                second = self._read_back(address)
             except OSError as err:
-                raise ActuatorWriteError(
-                    f"motor HAT (PCA9685) @{address:#04x} on {self.bus_name}: no answer: {err}"
-                ) from err
+                raise ActuatorWriteError(f"{hat}: no answer: {err}") from err
+        if second != first:
+            raise ActuatorWriteError(f"{hat}: read-back differs between two reads (bus noise?)")
+        return False
 
-    def _read_config(self, address: int) -> tuple[int, int]:
+    def _read_back(self, address: int) -> tuple[int, int, bytes]:
+        """(MODE1 without RESTART, PRE_SCALE, the 64 LED registers) of one HAT."""
         device = I2CDevice(self._i2c, address, probe=False)
-        mode1, prescale = bytearray(1), bytearray(1)
+        mode1, prescale, leds = bytearray(1), bytearray(1), bytearray(64)
         with device:
             device.write_then_readinto(bytes([_MODE1]), mode1)
             device.write_then_readinto(bytes([_PRE_SCALE]), prescale)
-        return mode1[0] & ~_MODE1_RESTART & 0xFF, prescale[0]
+            device.write_then_readinto(bytes([_LED0]), leds)
+        return mode1[0] & ~_MODE1_RESTART & 0xFF, prescale[0], bytes(leds)
+
+    def _holds(self, address: int, state: tuple[int, int, bytes]) -> bool:
+        mode1, prescale, leds = state
+        if (mode1, prescale) != (_MODE1_AI, _PRESCALE_1600_HZ):
+            return False
+        for i, w in enumerate(self._wiring):
+            if w.hat_address != address or not math.isfinite(self._last[i]):
+                continue
+            pwm, in_pos, in_neg = _MOTOR_CHANNELS[w.channel]
+            drive = _duty(leds, pwm) * (_duty(leds, in_pos) - _duty(leds, in_neg))
+            if abs(drive - self._last[i] * w.polarity) > _READBACK_TOLERANCE:
+                return False
+        return True
 
     @property
     def last_throttles(self) -> tuple[float, ...]:
@@ -177,6 +220,7 @@ class MotorBank:
                 f"set_throttles: got {len(throttles)} values, want {len(self._wiring)}"
             )
         commanded = tuple(self._limit(i, t) for i, t in enumerate(throttles))
+        self._commanded = list(commanded)
         changed = [i for i, t in enumerate(commanded) if t != self._last[i]]
         self._write(changed, commanded, "set_throttles")
         return commanded
@@ -191,7 +235,9 @@ class MotorBank:
             for i, w in enumerate(self._wiring)
             if not (only_present and w.hat_address in self.missing)
         ]
-        self._write(indices, (0.0,) * len(self._wiring), "stop_all")
+        zeros = [0.0] * len(self._wiring)
+        self._commanded = list(zeros)
+        self._write(indices, zeros, "stop_all")
 
     def _limit(self, index: int, throttle: float) -> float:
         value = float(throttle)
@@ -222,3 +268,13 @@ class MotorBank:
 
     def _where(self, w: MotorWiring) -> str:
         return f"motor {w.motor} (HAT @{w.hat_address:#04x} channel {w.channel}) on {self.bus_name}"
+
+
+def _duty(leds: bytes, channel: int) -> float:
+    """Fraction of the PWM period channel 0..15 is high, from its four LED registers."""
+    on_l, on_h, off_l, off_h = leds[4 * channel : 4 * channel + 4]
+    if off_h & _FULL:
+        return 0.0
+    if on_h & _FULL:
+        return 1.0
+    return ((((off_h & 0x0F) << 8) | off_l) - (((on_h & 0x0F) << 8) | on_l)) % 4096 / 4096.0
