@@ -32,8 +32,11 @@ def _line(s: dict) -> str:
     rec = "; ".join(
         f"push back in {r['recovered_s']} s (max {r['max_excursion_m']} m)" for r in s["recoveries"]
     )
+    fs = " ".join(f"{f['kind']}->{f['action']}@{f['at_s']}s" for f in s["failsafes"])
+    if fs or s["surfaced_at_s"] is not None:
+        rec += f" failsafes [{fs}] surfaced {s['surfaced_at_s']}"
     return (
-        f"{s['scenario']:<13} seed {s['seed']}  x{s['realtime_factor']:<6} "
+        f"{s['scenario']:<26} seed {s['seed']}  x{s['realtime_factor']:<6} "
         f"depth max {f('depth_err_max_m', 4)} m  heading max {f('heading_err_max_deg', 2)} deg  "
         f"thr {s['max_throttle']:.3f}  speed {f('mean_speed_mps', 4)}  "
         f"i2c {s['i2c_bytes_per_tick']} B/tick  {steps} {rec}"

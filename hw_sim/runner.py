@@ -319,7 +319,7 @@ async def _mission(
     try:
         code = await task
         # A killed daemon is started again by systemd (Restart=always, RestartSec).
-        while run.current._killed and loop.time() < end_s:
+        while run.current.killed and loop.time() < end_s:
             await asyncio.sleep(min(RESTART_S, end_s - loop.time()))
             if loop.time() >= end_s:
                 break

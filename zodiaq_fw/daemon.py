@@ -24,6 +24,7 @@ from zodiaq_fw.config import Config, config_to_dict
 from zodiaq_fw.control.controllers import CascadeGains
 from zodiaq_fw.control.depth_zero import DepthZero, choose_zero
 from zodiaq_fw.control.estimation import Estimate, Estimator, EstimatorParams
+from zodiaq_fw.control.health import PartHealth
 from zodiaq_fw.control.helm import Helm
 from zodiaq_fw.control.modes import Mode, Setpoints
 from zodiaq_fw.control.pilot import Pilot, PilotOutput, PilotParams
@@ -78,8 +79,9 @@ ENV_MAX_AGE_S = 10.0
 DIVE_MARKER = "dive_in_progress"
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
 HAT_PARTS = ("hat0", "hat1", "hat2")
+# Every part whose faults are reported (once each way) and whose health is logged.
+PARTS = ("ms5837", "bno055", "sht31", *HAT_PARTS, "modem", "motors", "telemetry")
 MIB = 1 << 20
-HEALTH_CODES = {"ok": 0, "degraded": 1, "lost": 2}
 
 
 def command_limits(cfg: Config) -> CommandLimits:
@@ -171,9 +173,9 @@ class Daemon:
         self._stop = asyncio.Event()
         self._stop_reason = ""
         self._killed = False
-        self._faults: set[str] = set()  # parts with an unresolved fault (reported once)
-        self._hat_failing_since: dict[str, float] = {}
-        self._hats_lost: set[int] = set()
+        self._health = {part: PartHealth() for part in PARTS}
+        for part in HAT_PARTS:
+            self._health[part].lost_after_s = HAT_LOST_S
         self._loop_stalled = False
         self._unclean_start = False
         self._dive_marked = False
@@ -193,6 +195,10 @@ class Daemon:
         """The simulator's SIGKILL: stop at once, leaving motors, marker and buffers as they are."""
         self._killed = True
         self.request_stop("killed")
+
+    @property
+    def killed(self) -> bool:
+        return self._killed
 
     async def run(self, install_signal_handlers: bool = False) -> int:
         """Run until stopped; returns the process exit code."""
@@ -406,14 +412,12 @@ class Daemon:
             log.error("event log: %s", err)
 
     def _fault(self, part: str, msg: str, level: str = "warning") -> None:
-        """Report a part's fault once, not every tick, until it recovers."""
-        if part not in self._faults:
-            self._faults.add(part)
+        """A part failed; reported once, not every tick, until it recovers."""
+        if self._health[part].failed(asyncio.get_running_loop().time()):
             self._event("fault", msg, level=level, part=part)
 
     def _recovered(self, part: str, msg: str) -> None:
-        if part in self._faults:
-            self._faults.discard(part)
+        if self._health[part].succeeded():
             self._event("recovered", msg, part=part)
 
     # -- sensors ---------------------------------------------------------------------------
@@ -454,21 +458,21 @@ class Daemon:
         loop = asyncio.get_running_loop()
         period_s = 1.0 / rate_hz
         next_s = loop.time()
-        failures = 0
+        health = self._health[part]
         while True:
+            was_setting_up = health.failures >= RECOVER_AFTER
             try:
-                problem = await read(failures)
+                problem = await read(health.failures)
             except HardwareError as err:
                 problem = str(err)
             if problem:
-                failures += 1
                 self._fault(part, problem)
             else:
-                was_recovering, failures = failures >= RECOVER_AFTER, 0
-                set_up = " (set up again)" if was_recovering else ""
+                set_up = " (set up again)" if was_setting_up else ""
                 self._recovered(part, f"{part} answers again{set_up}")
             # A failing part is tried again soon, not a whole (SHT31: 2 s) period later.
-            next_s = max(next_s + (min(period_s, RETRY_S) if failures else period_s), loop.time())
+            wait_s = min(period_s, RETRY_S) if health.failures else period_s
+            next_s = max(next_s + wait_s, loop.time())
             await asyncio.sleep(next_s - loop.time())
 
     async def _health_task(self) -> None:
@@ -498,12 +502,7 @@ class Daemon:
             result = await self.motors.check_hat(address)
         except HardwareError as err:
             self._fault(part, str(err), level="error")
-            failing_since = self._hat_failing_since.setdefault(part, now)
-            if now - failing_since >= HAT_LOST_S:
-                self._hats_lost.add(address)
             return False
-        self._hat_failing_since.pop(part, None)
-        self._hats_lost.discard(address)
         if result == "reinit":
             self._fault(part, f"motor HAT {address:#04x} had lost its set-up (brown-out?)")
             self._recovered(part, f"motor HAT {address:#04x} set up again")
@@ -544,7 +543,7 @@ class Daemon:
             hull_rh_pct=env.rh_pct if env is not None and env_fresh else None,
             link_age_s=link_age,
             armed_s=self.helm.armed_s(now),
-            hats_lost=tuple(sorted(self._hats_lost)),
+            hats_lost=self._hats_lost(now),
             loop_stalled=self._loop_stalled,
             mag_calibrated=self._mag_calibrated,
             zero_age_s=None if e.zero is None else e.zero.age_s(self.platform.wall_time()),
@@ -644,35 +643,34 @@ class Daemon:
         """What an acoustic reply reports."""
         est = self._est
         return Status(
-            depth_m=est.depth_m if est else None,
+            depth_m=est.depth_m if est and est.depth_ok else None,  # unknown, not a guess
             heading_deg=est.heading_deg if est and est.heading_ok else None,
             mode=self.helm.mode_code,
             failsafes=self.helm.safety.mask,
             supply_v=self.link.supply_v if self.link else None,
         )
 
-    def _health(self, now: float) -> dict[str, int | None]:
-        """Per-part health for the telemetry row (HEALTH_CODES)."""
+    def _hats_lost(self, now: float) -> tuple[int, ...]:
+        assert self.motors.bank is not None
+        addresses = self.motors.bank.hat_addresses
+        return tuple(a for p, a in zip(HAT_PARTS, addresses) if self._health[p].lost(now))
+
+    def _health_row(self, now: float) -> dict[str, int | None]:
+        """Per-part health for the telemetry row (control/health.py codes); a sensor is lost
+        once it gave no valid sample for safety.sensor_lost_s (the hull's: ENV_MAX_AGE_S)."""
         lost_s = self.cfg.safety.sensor_lost_s
         since = self._ready_s if self._ready_s is not None else now
-
-        def code(part: str, lost: bool) -> int:
-            if lost:
-                return HEALTH_CODES["lost"]
-            return HEALTH_CODES["degraded" if part in self._faults else "ok"]
-
         e = self.estimator
         env_t = e.env.t_s if e.env is not None else since
-        assert self.motors.bank is not None
-        health: dict[str, int | None] = {
-            "health_ms5837": code("ms5837", now - max(e.depth_valid_s, since) >= lost_s),
-            "health_bno055": code("bno055", now - max(e.imu_valid_s, since) >= lost_s),
-            "health_sht31": code("sht31", now - env_t > ENV_MAX_AGE_S),
+        h = self._health
+        row: dict[str, int | None] = {
+            "health_ms5837": h["ms5837"].code(now, now - max(e.depth_valid_s, since) >= lost_s),
+            "health_bno055": h["bno055"].code(now, now - max(e.imu_valid_s, since) >= lost_s),
+            "health_sht31": h["sht31"].code(now, now - env_t > ENV_MAX_AGE_S),
+            **{f"health_{part}": h[part].code(now) for part in HAT_PARTS},
+            "health_modem": None if self.link is None else h["modem"].code(now, not self.link.up),
         }
-        for part, address in zip(HAT_PARTS, self.motors.bank.hat_addresses):
-            health[f"health_{part}"] = code(part, address in self._hats_lost)
-        health["health_modem"] = None if self.link is None else code("modem", not self.link.up)
-        return health
+        return row
 
     def _log_tick(
         self, now: float, est: Estimate | None, sp: Setpoints, throttles: tuple[float, ...]
@@ -685,9 +683,9 @@ class Daemon:
         row: dict[str, Any] = {
             "t_s": now,
             "mode": sp.mode.value,
-            "depth_m": est.depth_m if est else None,
+            "depth_m": est.depth_m if est and est.depth_ok else None,
             "depth_sp_m": sp.depth_m if closed_loop else None,
-            "heading_deg": est.heading_deg if est else None,
+            "heading_deg": est.heading_deg if est and est.heading_ok else None,
             "heading_sp_deg": sp.heading_deg if closed_loop and sp.heading_hold else None,
             "roll_deg": math.degrees(self.estimator.roll_rad),
             "pitch_deg": math.degrees(self.estimator.pitch_rad),
@@ -698,7 +696,7 @@ class Daemon:
             "failsafes": self.helm.safety.mask,
             "fs_action": self.helm.safety.action.name,
             "driven_mask": sum(1 << i for i, t in enumerate(driven) if math.isfinite(t)),
-            **self._health(now),
+            **self._health_row(now),
         }
         for i, value in enumerate(throttles, start=1):
             row[f"thr_{i}"] = value

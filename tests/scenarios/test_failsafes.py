@@ -154,6 +154,7 @@ def test_depth_sensor_lost_surfaces_blind_on_low_thrust_then_stops(seed: int) ->
     after = np.arange(blind[-1] + 1, len(log["t_s"]))
     assert after.size and max_throttle(log, after) == 0.0, "want motors off after the ascent"
     assert np.all(log["health_ms5837"][blind] == 2), "want the depth sensor reported lost"
+    assert np.all(np.isnan(log["depth_m"][blind])), "want the depth logged unknown, not a guess"
 
 
 @pytest.mark.parametrize("seed", SEEDS)
