@@ -297,8 +297,8 @@ def test_sht31_read_matches_truth(bus: SimI2CBus, clock: FakeClock) -> None:
     assert abs(temp_c - 23.4) < 0.003, f"want 23.4 C, got {temp_c}"
     assert abs(rh_pct - 61.7) < 0.002, f"want 61.7 %, got {rh_pct}"
     stats = bus.stats[0x44]
-    # The documented cost: two single-shot measurements (command + 6-byte read each).
-    assert (stats.transactions, stats.bytes_written, stats.bytes_read) == (4, 4, 12)
+    # The documented cost: one single-shot measurement (command + 6-byte read) for both values.
+    assert (stats.transactions, stats.bytes_written, stats.bytes_read) == (2, 2, 6)
 
 
 def test_sht31_crc_mismatch_is_sensor_read_error(bus: SimI2CBus, clock: FakeClock) -> None:

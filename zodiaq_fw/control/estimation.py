@@ -133,10 +133,10 @@ G_MPS2 = 9.80665
 ACCEL_TOLERANCE_MPS2 = 3.0  # |accel| this far from g is not a slow robot
 MAG_RANGE_UT = (15.0, 80.0)  # the Earth's field anywhere, after hard-iron removal
 IMU_FROZEN_S = 1.0  # every raw axis unchanged this long: a stuck chip
-# Temperature and humidity both exactly unchanged over two 0.5 Hz readings: a stuck SHT31. Its
-# noise is tens of counts on each word, so a live one repeats both about once in a few thousand
-# readings (then one sample is refused, nothing more).
-ENV_FROZEN_S = 2.0
+# Temperature and humidity both exactly unchanged over three 0.5 Hz readings: a stuck SHT31. Its
+# noise is tens of counts on each word, so a live one repeats both words about once in 6,000
+# readings, and twice running practically never.
+ENV_FROZEN_S = 4.0
 HULL_TEMP_RANGE_C = (-40.0, 125.0)  # the SHT31's range: outside it the reading is a lie
 
 

@@ -5,10 +5,11 @@ repeatability, no clock stretching (command 0x2400, >= 15.5 ms conversion, 6-byt
 CRC-8 per word), soft reset 0x30A2. The library does the protocol and the CRC; this adapter pins
 the mode and translates its errors.
 
-Cost: in single-shot mode the library measures once per property access and offers no public
-call that returns both values of one measurement, so ``read()`` measures twice: ~2 x 15.5 ms of
-library sleep in the bus worker thread plus 2 x (2-byte write + 6-byte read) of bus time, and T and
-RH come from samples ~16 ms apart (irrelevant for a leak/overheat watch read at ~1 Hz).
+Cost: one single-shot measurement per ``read()`` (2-byte command, 15.5 ms of library sleep in the
+bus worker thread, 6-byte read), and temperature and humidity come from that same measurement.
+The library's public properties each run a measurement of their own (two per pair, and T and RH
+from different samples, which also hides a stuck chip: its repeated words look new); its
+``_read()`` returns both values of one single-shot measurement, so that is what is called.
 """
 
 from typing import Any
@@ -42,10 +43,10 @@ class SHT31Env:
         self._sensor = sensor
 
     def read(self) -> tuple[float, float]:
-        """(temp_c, rh_pct) from two single-shot measurements (see the module docstring)."""
+        """(temp_c, rh_pct) of one single-shot measurement (see the module docstring)."""
         try:
-            temp_c = float(self._sensor.temperature)
-            rh_pct = float(self._sensor.relative_humidity)
+            temp_c, rh_pct = self._sensor._read()  # noqa: SLF001 - the module docstring says why
+            temp_c, rh_pct = float(temp_c), float(rh_pct)
         except RuntimeError as err:  # the library's "CRC mismatch"
             raise SensorReadError(f"{self._name}: {err}") from err
         except OSError as err:
