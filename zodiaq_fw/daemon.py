@@ -36,6 +36,7 @@ from zodiaq_fw.control.safety import (
     Snapshot,
 )
 from zodiaq_fw.drivers.nanomodem import Nanomodem
+from zodiaq_fw.durable import replace_durably
 from zodiaq_fw.errors import AuthError, DeviceNotFoundError, HardwareError, LinkError
 from zodiaq_fw.geometry import PairMixingModel, face_normals_rule
 from zodiaq_fw.hal import (
@@ -46,7 +47,6 @@ from zodiaq_fw.hal import (
     Platform,
     read_saved_zero,
     save_zero,
-    write_atomically,
 )
 from zodiaq_fw.link.commands import Command, CommandLimits, NakReason
 from zodiaq_fw.link.frames import Status
@@ -383,7 +383,8 @@ class Daemon:
         self._spawn(self._file_io(self._prune_logs))
 
     def _mark_dive(self) -> None:
-        write_atomically(self.state_dir / DIVE_MARKER, "a dive is in progress\n")
+        self.state_dir.mkdir(parents=True, exist_ok=True)
+        replace_durably(self.state_dir / DIVE_MARKER, b"a dive is in progress\n")
 
     def _clear_dive_marker(self) -> None:
         (self.state_dir / DIVE_MARKER).unlink(missing_ok=True)
@@ -489,7 +490,7 @@ class Daemon:
                     failing = not await self._check_hat(part, address, now)
                     next_s[part] = now + (HAT_RETRY_S if failing else HEALTH_CHECK_S)
             if self.link is not None:
-                problem = self.link.modem_problem or ("" if self.link.modem.up else "port lost")
+                problem = self.link.problem
                 if problem:
                     self._fault("modem", f"Nanomodem: {problem}", level="error")
                 else:
@@ -668,7 +669,9 @@ class Daemon:
             "health_bno055": h["bno055"].code(now, now - max(e.imu_valid_s, since) >= lost_s),
             "health_sht31": h["sht31"].code(now, now - env_t > ENV_MAX_AGE_S),
             **{f"health_{part}": h[part].code(now) for part in HAT_PARTS},
-            "health_modem": None if self.link is None else h["modem"].code(now, not self.link.up),
+            "health_modem": None
+            if self.link is None
+            else h["modem"].code(now, bool(self.link.problem)),
         }
         return row
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
-import os
 import time
 from collections.abc import Callable, Mapping
 from concurrent.futures import ThreadPoolExecutor
@@ -28,6 +27,7 @@ from zodiaq_fw.drivers.motors import MotorBank, MotorWiring
 from zodiaq_fw.drivers.ms5837 import MS5837
 from zodiaq_fw.drivers.nanomodem import ByteStream
 from zodiaq_fw.drivers.sht31 import SHT31Env
+from zodiaq_fw.durable import replace_durably
 from zodiaq_fw.errors import ActuatorWriteError
 
 log = logging.getLogger(__name__)
@@ -147,27 +147,11 @@ def read_saved_zero(path: Path) -> DepthZero | None:
     return DepthZero(pressure_pa, taken_s)
 
 
-def write_atomically(path: Path, text: str) -> None:
-    """Replace path with text: written, fsynced, renamed, the folder fsynced (a crash leaves the
-    old file or the new one, never a torn one)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w", encoding="utf-8") as file:
-        file.write(text)
-        file.flush()
-        os.fsync(file.fileno())
-    os.replace(tmp, path)
-    folder = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(folder)
-    finally:
-        os.close(folder)
-
-
 def save_zero(path: Path, zero: DepthZero) -> None:
     """Keep the depth zero (pressure and, when known, the wall-clock time it was taken)."""
     taken = "" if zero.taken_unix_s is None else f" {zero.taken_unix_s:.0f}"
-    write_atomically(path, f"{zero.pressure_pa:.1f}{taken}\n")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    replace_durably(path, f"{zero.pressure_pa:.1f}{taken}\n".encode())
 
 
 class ImuSensor:

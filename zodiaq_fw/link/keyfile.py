@@ -22,6 +22,7 @@ import re
 import stat
 import zlib
 
+from zodiaq_fw.durable import replace_durably, temporary_path
 from zodiaq_fw.errors import AuthError
 from zodiaq_fw.link.auth import KEY_LEN
 
@@ -72,9 +73,7 @@ class SequenceStore:
 
     def __init__(self, path: str | os.PathLike[str]) -> None:
         self._path = os.fspath(path)
-        directory, base = os.path.split(self._path)
-        self._dir = directory or "."
-        self._tmp_path = os.path.join(self._dir, f".{base}.tmp")
+        self._tmp_path = temporary_path(self._path)
 
     @property
     def path(self) -> str:
@@ -112,25 +111,8 @@ class SequenceStore:
         """Persist seq so that after any crash load() returns either it or the previous value."""
         if seq < 0:
             raise ValueError(f"sequence file {self._path}: seq {seq} is negative")
-        line = _seq_line(seq)
         try:
-            fd = os.open(
-                self._tmp_path,
-                os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NOFOLLOW | os.O_CLOEXEC,
-                0o600,
-            )
-            with os.fdopen(fd, "wb") as file:
-                # A leftover temporary file keeps its old mode through O_CREAT; force ours.
-                os.fchmod(file.fileno(), 0o600)
-                file.write(line)
-                file.flush()
-                os.fsync(file.fileno())
-            os.replace(self._tmp_path, self._path)
-            dir_fd = os.open(self._dir, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
-            try:
-                os.fsync(dir_fd)  # makes the rename itself durable
-            finally:
-                os.close(dir_fd)
+            replace_durably(self._path, _seq_line(seq))
         except OSError as err:
             raise AuthError(
                 f"sequence file {self._path}: cannot save seq {seq} ({err.strerror or err})"
