@@ -273,6 +273,7 @@ def _inject(world: SimWorld, scn: Scenario, origin_s: float, run: _Run) -> None:
         world.plant.add_heat(heat.c_per_min, origin_s + heat.at_s)
     for quiet in scn.silences:
         world.channel.add_silence(origin_s + quiet.at_s, quiet.duration_s)
+
     def deliver(name: str) -> None:
         run.signal(name, loop.time())
 

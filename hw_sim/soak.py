@@ -128,7 +128,7 @@ def soak(seed: int, hours: float, log_dir: Path) -> tuple[bool, str]:
         problems.append(f"{len(s['failsafes'])} failsafes, {len(logged)} in events.jsonl")
     if growth_mb >= MEMORY_GROWTH_LIMIT_MB:
         problems.append(f"memory grew {growth_mb:.1f} MB")
-    faults = sum(1 for e in data["events"])
+    faults = len(data["events"])
     kinds = sorted({f["kind"] for f in s["failsafes"]})
     line = (
         f"seed {seed}: {hours:g} h simulated in {s['wall_s']:.0f} s, {len(data['commands'])} "

@@ -144,9 +144,9 @@ class CommandLink:
             log.warning("reply not sent: %s", err)
 
     @property
-    def up(self) -> bool:
-        """The modem's port is open and its last health poll was answered."""
-        return self.modem.up and not self.modem_problem
+    def problem(self) -> str:
+        """Why the modem is not usable now ("" when its port is open and it answers polls)."""
+        return self.modem_problem or ("" if self.modem.up else "serial port lost")
 
     async def _poll_health(self) -> None:
         while True:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import numpy as np
 import pytest
@@ -187,4 +186,3 @@ def test_prearm_names_the_first_failed_check() -> None:
 
 def test_failsafe_bits_fit_the_status_mask() -> None:
     assert max(FailsafeKind) < 16 and len({k.label for k in FailsafeKind}) == len(FailsafeKind)
-    assert not math.isnan(float(Safety(CFG).mask))

@@ -207,9 +207,7 @@ def test_format_exchange_ack() -> None:
 
 
 def test_format_exchange_nak_unknown_values_and_failsafes() -> None:
-    status = frames.Status(
-        depth_m=None, heading_deg=None, mode=9, failsafes=0x8005, supply_v=None
-    )
+    status = frames.Status(depth_m=None, heading_deg=None, mode=9, failsafes=0x8005, supply_v=None)
     reply = frames.Reply(7, False, NakReason.NOT_AT_SURFACE, status)
     ex = Exchange(ZeroDepthCommand(), 7, reply, 3, None, 12.04)
     want = (

@@ -159,8 +159,6 @@ class Safety:
     def clear(self, snap: Snapshot) -> tuple[list[FailsafeKind], list[FailsafeKind]]:
         """The operator's CLEAR: unlatch kinds whose cause is gone. Returns (cleared, kept)."""
         active = {kind for kind, _, _ in self._causes(snap, track=False)}
-        if snap.loop_stalled:
-            active.add(FailsafeKind.LOOP_STALL)
         cleared = [k for k in self.latched if k not in active]
         for kind in cleared:
             del self.latched[kind]
@@ -236,7 +234,7 @@ class Safety:
                     f"motor HAT {hats} does not answer and could not be set up again",
                 )
             )
-        if s.loop_stalled and track:
+        if s.loop_stalled:
             out.append(
                 (
                     FailsafeKind.LOOP_STALL,
