@@ -71,6 +71,8 @@ class ChannelStats:
     collided: int = 0
     """Overlapped another packet at the receiver, or the receiver was transmitting (half duplex)."""
     airtime_s: float = 0.0
+    airtime_by_sender: dict[int, float] = field(default_factory=dict)
+    """Air time per sending modem address, s."""
 
 
 @dataclass(frozen=True)
@@ -180,6 +182,8 @@ class AcousticChannel:
         self.log.append(Transmission(sender.address, packet, start, end))
         self.stats.sent += 1
         self.stats.airtime_s += air
+        by_sender = self.stats.airtime_by_sender
+        by_sender[sender.address] = by_sender.get(sender.address, 0.0) + air
         self._prune(start)
         for key, receiver in self._nodes.items():
             if receiver.node is sender:

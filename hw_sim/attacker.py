@@ -1,8 +1,10 @@
 """An attacker in the water: a modem of the same kind, hearing everything, transmitting at will.
 
-It replays every command frame the surface station has put in the water so far, or sends frames
+It replays every command frame the surface station has put in the water so far (`replay`:
+`count` passes over them), or the latest one `count` times (`replay_last`), or sends frames
 shaped like commands with random tags (and sequence numbers above anything seen), or random
-bytes. Each transmission takes its air time on the channel, one after another, as any modem's.
+bytes. It transmits them as plain unicasts (`$U`) to the robot, one after another, each taking
+its air time on the channel as any modem's.
 """
 
 from __future__ import annotations
@@ -14,6 +16,8 @@ import numpy as np
 
 from hw_sim.acoustic import AcousticChannel, packet_air_time_s
 from hw_sim.modem import SimNanomodem
+from zodiaq_fw.link import frames
+from zodiaq_fw.link.commands import CommandId
 
 # Between two transmissions: the modem's local ack and serial time (s).
 _GUARD_S = 0.06
@@ -42,17 +46,21 @@ class Attacker:
         if attack == "replay":
             heard = self.heard_frames()
             return [heard[i % len(heard)] for i in range(count * len(heard))] if heard else []
+        if attack == "replay_last":
+            heard = self.heard_frames()
+            return [heard[-1]] * count if heard else []
         if attack == "forge":
-            frames = []
+            forged = []
             for _ in range(count):
-                header = 0x40 | int(self.rng.integers(1, 14))  # version 1, command, a real id
+                # This link version, the command direction, a real command id.
+                header = frames.VERSION << 6 | int(self.rng.integers(1, len(CommandId) + 1))
                 seq = int(self.rng.integers(1 << 20, 1 << 24)).to_bytes(3, "big")
                 body = self.rng.integers(
                     0, 256, int(self.rng.integers(0, 7)), dtype=np.uint8
                 ).tobytes()
                 tag = self.rng.integers(0, 256, 4, dtype=np.uint8).tobytes()
-                frames.append(bytes([header]) + seq + body + tag)
-            return frames
+                forged.append(bytes([header]) + seq + body + tag)
+            return forged
         return [
             self.rng.integers(0, 256, int(self.rng.integers(2, 65)), dtype=np.uint8).tobytes()
             for _ in range(count)

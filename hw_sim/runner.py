@@ -35,8 +35,9 @@ from zodiaq_fw.config import Config, load_config
 from zodiaq_fw.daemon import DIVE_MARKER, Daemon
 from zodiaq_fw.drivers.nanomodem import Nanomodem
 from zodiaq_fw.hal import InlineBusWorker, Platform
+from zodiaq_fw.link.delivery import Order, Outcome
 from zodiaq_fw.link.keyfile import SequenceStore
-from zodiaq_fw.tools.surface import Exchange, SurfaceClient
+from zodiaq_fw.tools.surface_client import SurfaceClient
 
 log = logging.getLogger(__name__)
 
@@ -168,18 +169,26 @@ class SurfaceStation:
     modem: SimNanomodem
     client: SurfaceClient
     attacker: Attacker
-    exchanges: list[tuple[TimedCommand, float, Exchange]] = field(default_factory=list)
+    orders: list[tuple[TimedCommand, Order]] = field(default_factory=list)
     scheduled: int = 0
 
+    @property
+    def client_robot_address(self) -> int:
+        return self.client.robot_address
+
     async def operate(self, commands: tuple[TimedCommand, ...], origin_s: float) -> None:
-        """Send each command at its time (or as soon as the one before is done)."""
+        """Queue each command at its time, as an operator typing at the console would."""
         loop = asyncio.get_running_loop()
         self.scheduled = len(commands)
         await self.client.modem.open()
-        for c in commands:
-            await asyncio.sleep(max(0.0, origin_s + c.at_s - loop.time()))
-            sent_s = loop.time() - origin_s
-            self.exchanges.append((c, sent_s, await self.client.send(c.command)))
+        delivery = asyncio.create_task(self.client.run())
+        try:
+            for c in commands:
+                await asyncio.sleep(max(0.0, origin_s + c.at_s - loop.time()))
+                self.orders.append((c, self.client.submit(c.command, broadcast=c.broadcast)))
+            await delivery
+        finally:
+            delivery.cancel()
 
 
 def _surface_station(
@@ -190,6 +199,7 @@ def _surface_station(
     loop: asyncio.AbstractEventLoop,
     seed: int,
     retries: int,
+    range_m: float | None,
 ) -> SurfaceStation:
     modem = SimNanomodem(
         cfg.link.surface_address, world.channel, lambda: SURFACE_STATION_M, loop.time
@@ -201,6 +211,7 @@ def _surface_station(
         SequenceStore(state_dir / "surface.seq"),
         retries=retries,
         rng=random.Random(seed),
+        acoustic_range_m=range_m,
     )
     attacker_modem = SimNanomodem(ATTACKER_ADDRESS, world.channel, lambda: ATTACKER_M, loop.time)
     attacker = Attacker(
@@ -393,7 +404,9 @@ def run_scenario(
         )
         if prepare_world is not None:
             prepare_world(world)
-        station = _surface_station(world, cfg, key, state_dir, loop, seed, scn.link.retries)
+        station = _surface_station(
+            world, cfg, key, state_dir, loop, seed, scn.link.retries, scn.link.range_m
+        )
         platform = Platform(
             i2c=world.bus,
             bus_name=world.bus.name,
@@ -448,51 +461,93 @@ def run_scenario(
     return summary
 
 
-def _reply_word(ex: Exchange) -> str | None:
-    if ex.reply is None:
+def _reply_word(order: Order) -> str | None:
+    if order.reply is None:
         return None
-    reason = ex.reply.reason
+    reason = order.reply.reason
     return "ACK" if reason is None else f"NAK {reason.name}"
 
 
 def link_summary(
     station: SurfaceStation, daemons: list[Daemon], channel: AcousticChannel, origin_s: float
 ) -> dict[str, Any]:
-    """What crossed the water: the operator's exchanges, the robot's verdicts, the attacker's."""
+    """What crossed the water: the operator's orders, the robot's verdicts, the attacker's."""
     links = [d.link for d in daemons if d.link is not None]
     operator_frames = {bytes(f) for f in station.client.sent_frames}
     executed = [f for link in links for f in link.executed_frames]
+    executed_seqs: dict[int, list[int]] = {}  # command number -> seqs the robot executed
+    executed_at: dict[int, float] = {}  # command number -> when the robot executed it, s
+    for link in links:
+        for number, seq, t_s in link.executed_log:
+            executed_seqs.setdefault(number, []).append(seq)
+            executed_at.setdefault(number, t_s - origin_s)
     # An attacker frame counts as accepted if the robot executed a frame the operator never sent,
-    # or executed one of the operator's frames more than once (a successful replay).
+    # or executed one of the operator's command numbers more than once (a successful replay).
     foreign = sum(1 for f in executed if f not in operator_frames)
-    extra = len(executed) - len(set(executed)) if executed else 0
+    twice = sum(len(seqs) - 1 for seqs in executed_seqs.values())
+    orders = [(c, o) for c, o in station.orders]
+    robot = channel.stats.airtime_by_sender.get(station.client_robot_address, 0.0)
     return {
-        "sent": len(station.exchanges),
-        "unfinished": station.scheduled - len(station.exchanges),  # cut off by the scenario's end
-        "acked": sum(1 for _, _, ex in station.exchanges if ex.reply is not None),
+        "sent": len(orders),
+        "unfinished": station.scheduled - len(orders),  # cut off by the scenario's end
+        "acked": sum(1 for _, o in orders if o.reply is not None),
+        "executed_orders": sum(1 for _, o in orders if o.outcome is Outcome.EXECUTED),
+        "unknown": sum(1 for _, o in orders if o.outcome is Outcome.UNKNOWN),
+        "superseded": sum(1 for _, o in orders if o.outcome is Outcome.SUPERSEDED),
+        "still_live": sum(1 for _, o in orders if o.outcome.live),
         "retries": station.client.stats.retries,
+        "transmissions": station.client.stats.transmissions,
+        "broadcasts": station.client.stats.broadcasts,
         "executed": sum(link.stats.executed for link in links),
-        "repeats": sum(link.stats.repeats for link in links),
+        "answered_retries": sum(link.stats.retries for link in links),
+        "stale": sum(link.stats.stale for link in links),
         "rejected": sum(link.stats.rejected for link in links),
         "attacker_sent": len(station.attacker.sent),
-        "attacker_accepted": foreign + extra,
+        "attacker_accepted": foreign + twice,
         "attacker_done_s": None
         if station.attacker.done_s is None
         else round(station.attacker.done_s - origin_s, 2),
         "airtime_s": round(channel.stats.airtime_s, 2),
+        "airtime_by_sender_s": {
+            _sender_name(station, a): round(t, 2)
+            for a, t in sorted(channel.stats.airtime_by_sender.items())
+        },
+        "robot_airtime_share": round(robot / channel.stats.airtime_s, 4)
+        if channel.stats.airtime_s
+        else 0.0,
         "collided": channel.stats.collided,
         "exchanges": [
             {
                 "at_s": c.at_s,
-                "sent_s": round(sent_s, 2),
-                "command": type(ex.command).__name__.removesuffix("Command").lower(),
-                "attempts": ex.attempts,
-                "elapsed_s": round(ex.elapsed_s, 2),
-                "reply": _reply_word(ex),
+                "sent_s": round(o.submitted_s - origin_s, 2),
+                "command": type(o.command).__name__.removesuffix("Command").lower(),
+                "outcome": o.outcome.value,
+                "reply": _reply_word(o),
+                "attempts": o.attempts,
+                "transmissions": o.transmissions,
+                "numbers": list(o.numbers),
+                "executed_ids": sorted(s for n in o.numbers for s in executed_seqs.get(n, [])),
+                # when the robot carried it out (the console may learn it later, or never)
+                "executed_at_s": next(
+                    (round(executed_at[n], 2) for n in o.numbers if n in executed_at), None
+                ),
+                "elapsed_s": None if o.ended_s is None else round(o.ended_s - o.submitted_s, 2),
+                "ended_s": None if o.ended_s is None else round(o.ended_s - origin_s, 2),
+                "range_m": None if o.range_m is None else round(o.range_m, 2),
             }
-            for c, sent_s, ex in station.exchanges
+            for c, o in orders
         ],
     }
+
+
+def _sender_name(station: SurfaceStation, address: int) -> str:
+    if address == station.modem.address:
+        return "surface"
+    if address == station.client_robot_address:
+        return "robot"
+    if address == ATTACKER_ADDRESS:
+        return "attacker"
+    return f"modem{address:03d}"
 
 
 def print_progress(done_s: float, total_s: float) -> None:

@@ -29,23 +29,14 @@ from zodiaq_fw.daemon import command_limits
 from zodiaq_fw.errors import ConfigError
 from zodiaq_fw.link.commands import (
     AccelCommand,
-    ClearCommand,
     Command,
     CommandLimits,
     DepthCommand,
-    HeadingCommand,
-    HoldCommand,
-    MissionAbortCommand,
-    MissionId,
-    MissionStartCommand,
     MotorsCommand,
     RotateCommand,
-    StatusCommand,
-    StopCommand,
-    SurfaceCommand,
-    ZeroDepthCommand,
     validate,
 )
+from zodiaq_fw.link.registry import command_from_mapping, field_problem
 
 SHIPPED_CONFIG = Path(__file__).resolve().parent.parent / "config" / "zodiaq.yaml"
 """The firmware config a scenario is checked against unless told otherwise."""
@@ -54,12 +45,12 @@ MAX_DURATION_S = 86_400.0
 """Longest scenario (s): a day of simulated time is minutes of wall time."""
 SEED_MAX = 2**32 - 1
 MAX_ATTACK_COUNT = 100_000
-MAX_RETRIES = 100
+MAX_RETRIES = 15  # 16 attempts: every attempt number one command number holds (frames.py)
 MAX_START_DEPTH_M = 100.0
 MAX_RATE_PER_MIN = 100.0
 """Fastest humidity (%RH/min) or temperature (C/min) rise of a leak or heat event."""
 
-ATTACKS = ("replay", "forge", "garbage")
+ATTACKS = ("replay", "replay_last", "forge", "garbage")
 SIGNALS = ("TERM", "INT", "HUP", "QUIT", "KILL")
 
 _NAME = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9._-]{0,63}")
@@ -75,6 +66,7 @@ class TimedCommand:
     at_s: float
     command: Command
     settle_s: float = 0.0  # errors are not scored for this long after the command
+    broadcast: bool = False  # one Nanomodem broadcast to every robot (cmd: emergency), no reply
 
 
 @dataclass(frozen=True)
@@ -94,7 +86,7 @@ class LinkParams:
     loss: float = 0.0  # probability a packet is lost
     corrupt: float = 0.0  # probability each byte of a delivered packet is corrupted
     range_m: float | None = None  # beyond this, packets are lost
-    retries: int = 10  # the surface operator's retries of a command without reply
+    retries: int = 15  # the console's retries of a command without reply (at most 15)
 
 
 @dataclass(frozen=True)
@@ -102,7 +94,7 @@ class TimedAttack:
     """An attacker modem: replay every frame heard so far, or forged frames, or random bytes."""
 
     at_s: float
-    attack: str  # replay | forge | garbage
+    attack: str  # replay | replay_last | forge | garbage
     count: int
 
 
@@ -172,22 +164,8 @@ class Scenario:
     zeroed_on_deck: bool = True  # the robot's depth zero was taken at the surface before the run
 
 
-# Command name -> (required arguments, optional arguments).
-_COMMANDS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
-    "hold": ((), ()),
-    "stop": ((), ()),
-    "surface": ((), ()),
-    "depth": (("depth_m",), ()),
-    "heading": (("heading_deg",), ()),
-    "rotate": (("delta_deg",), ()),
-    "accel": (("x_mps2", "y_mps2"), ("duration_s",)),
-    "motors": (("throttles",), ()),
-    "status": ((), ()),
-    "mission": (("mission",), ()),
-    "mission_abort": ((), ()),
-    "zero_depth": ((), ()),
-    "clear": ((), ()),
-}
+# A command mapping's keys besides the command's own (zodiaq_fw.link.registry).
+_TIMING_KEYS = frozenset({"at_s", "settle_s", "beyond_limits"})
 
 
 def _shown(value: Any) -> str:
@@ -304,7 +282,8 @@ def _beyond(cmd: Command, limits: CommandLimits) -> tuple[str, str, str]:
 
 
 def _check_sendable(where: str, cmd: Command, limits: CommandLimits, beyond: bool) -> None:
-    """Refuse what the robot would NAK for its values, unless beyond_limits says it should."""
+    """Refuse what the robot would NAK for its values, unless beyond_limits says it should, and
+    always what no command frame can carry."""
     reason = validate(cmd, limits)
     if reason is not None and not beyond:
         key, value, allowed = _beyond(cmd, limits)
@@ -315,80 +294,26 @@ def _check_sendable(where: str, cmd: Command, limits: CommandLimits, beyond: boo
         )
     if reason is None and beyond:
         raise _fail(f"{where}.beyond_limits", "the command is within the robot's limits")
-    try:
-        cmd.encode_args()
-    except ValueError as err:
-        raise _fail(where, f"cannot be sent in a command frame: {err}") from None
+    if (unfit := field_problem(cmd)) is not None:
+        key, problem = unfit
+        raise _fail(f"{where}.{key}", f"cannot be sent in a command frame: {problem}")
 
 
 def _command(where: str, raw: Any, duration_s: float, limits: CommandLimits) -> TimedCommand:
-    if not isinstance(raw, Mapping) or "cmd" not in raw:
-        raise _fail(where, f"expected a mapping with 'cmd', got {_shown(raw)}")
-    name = raw["cmd"]
-    if not isinstance(name, str) or name not in _COMMANDS:
-        raise _fail(
-            f"{where}.cmd", f"unknown command {_shown(name)}; allowed: {', '.join(_COMMANDS)}"
-        )
-    required, optional = _COMMANDS[name]
-    body = _mapping(
-        where,
-        raw,
-        {"at_s", "cmd", "settle_s", "beyond_limits", *required, *optional},
-        {"at_s", *required},
-    )
-    at_s = _at(where, body, duration_s)
+    """One of commands: {at_s, cmd: NAME, <its arguments>, settle_s, beyond_limits}."""
+    try:
+        entry, command = command_from_mapping(where, raw, _TIMING_KEYS)
+    except ValueError as err:
+        raise ScenarioError(str(err)) from None
+    if "at_s" not in raw:
+        raise _fail(f"{where}.at_s", "missing key")
+    at_s = _at(where, raw, duration_s)
     settle_s = _number(
-        f"{where}.settle_s", body.get("settle_s", 0.0), 0.0, duration_s, high_is=" (duration_s)"
+        f"{where}.settle_s", raw.get("settle_s", 0.0), 0.0, duration_s, high_is=" (duration_s)"
     )
-    beyond = _flag(f"{where}.beyond_limits", body.get("beyond_limits", False))
-    arg = {
-        k: body[k]
-        for k in (*required, *optional)
-        if k in body and k not in ("throttles", "mission")
-    }
-    nums = {k: _number(f"{where}.{k}", v) for k, v in arg.items()}
-    command: Command
-    match name:
-        case "hold":
-            command = HoldCommand()
-        case "stop":
-            command = StopCommand()
-        case "surface":
-            command = SurfaceCommand()
-        case "depth":
-            command = DepthCommand(nums["depth_m"])
-        case "heading":
-            command = HeadingCommand(nums["heading_deg"])
-        case "rotate":
-            command = RotateCommand(nums["delta_deg"])
-        case "accel":
-            command = AccelCommand(nums["x_mps2"], nums["y_mps2"], nums.get("duration_s"))
-        case "status":
-            command = StatusCommand()
-        case "mission_abort":
-            command = MissionAbortCommand()
-        case "zero_depth":
-            command = ZeroDepthCommand()
-        case "clear":
-            command = ClearCommand()
-        case "mission":
-            names = {m.name.lower(): m for m in MissionId}
-            mission = _choice(f"{where}.mission", body["mission"], tuple(names), "mission")
-            command = MissionStartCommand(names[mission])
-        case _:
-            throttles = body["throttles"]
-            if not isinstance(throttles, Mapping) or not throttles:
-                raise _fail(
-                    f"{where}.throttles", f"expected motor: throttle pairs, got {_shown(throttles)}"
-                )
-            for motor in throttles:
-                if isinstance(motor, bool) or not isinstance(motor, int) or not 1 <= motor <= 12:
-                    raise _fail(f"{where}.throttles.{motor}", "motor must be 1..12")
-            command = MotorsCommand.of(
-                {m: _number(f"{where}.throttles.{m}", v) for m, v in throttles.items()}
-            )
+    beyond = _flag(f"{where}.beyond_limits", raw.get("beyond_limits", False))
     _check_sendable(where, command, limits, beyond)
-    return TimedCommand(at_s=at_s, command=command, settle_s=settle_s)
+    return TimedCommand(at_s, command, settle_s, broadcast=entry.broadcast)
 
 
 def _attack(where: str, raw: Any, duration_s: float) -> TimedAttack:

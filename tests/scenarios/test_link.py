@@ -20,14 +20,25 @@ def summary(name: str, seed: int) -> dict:
     return run_scenario(load_scenario(name), seed=seed, log_dir=Path("/tmp/zodiaq-test-runs"))
 
 
+def _operator_kept_command(link: dict) -> None:
+    """Issue 7's bar: every command executed (or superseded), none twice, nothing forged."""
+    outcomes = [(e["command"], e["outcome"]) for e in link["exchanges"]]
+    assert all(o in ("executed", "superseded") for _, o in outcomes), outcomes
+    for e in link["exchanges"]:
+        want = 1 if e["outcome"] == "executed" else (0, 1)
+        got = len(e["executed_ids"])
+        assert got == want if isinstance(want, int) else got in want, e
+    assert link["attacker_accepted"] == 0, link
+    assert link["unknown"] == 0 and link["still_live"] == 0, link
+
+
 @pytest.mark.parametrize("seed", SEEDS)
-def test_lossy_link_every_command_acknowledged_and_executed_once(seed: int) -> None:
+def test_lossy_link_every_command_executed_once(seed: int) -> None:
     s = summary("lossy-link", seed)
     link = s["link"]
     n = len(load_scenario("lossy-link").commands)
-    assert link["sent"] == n and link["acked"] == n, f"want {n} sent and acked, got {link}"
-    assert all(e["reply"] == "ACK" for e in link["exchanges"]), link["exchanges"]
-    assert link["executed"] == n, f"want each command executed once ({n}), got {link['executed']}"
+    assert link["sent"] == n, f"want {n} sent, got {link}"
+    _operator_kept_command(link)
     # The square path's bars still hold over the lossy link.
     assert s["depth_err_max_m"] <= 0.01 and s["heading_err_max_deg"] <= 3.0, s
     assert s["max_throttle"] <= 0.8 + 1e-9
@@ -38,19 +49,50 @@ def test_lossy_link_really_loses_packets() -> None:
     assert retries > 0, "20 % loss should have forced some retries over five seeds"
 
 
+@pytest.mark.parametrize("seed", SEEDS)
+def test_square_under_attack_on_a_bad_link(seed: int) -> None:
+    s = summary("attack-square", seed)
+    link = s["link"]
+    assert link["attacker_sent"] >= 60, link
+    _operator_kept_command(link)
+    # The first command queued after the attacker went quiet is carried out by the robot within
+    # 10 s (the console hears of it when a reply gets through).
+    done_s = link["attacker_done_s"]
+    after = [e for e in link["exchanges"] if e["sent_s"] >= done_s]
+    assert after and after[0]["outcome"] == "executed", (done_s, after)
+    assert after[0]["executed_at_s"] - after[0]["sent_s"] <= 10.0, after[0]
+    assert s["depth_err_max_m"] <= 0.01 and s["heading_err_max_deg"] <= 3.0, s
+    assert s["failsafes"] == [] and s["loop_errors"] == [], s
+
+
+@pytest.mark.parametrize("seed", (1, 2))
+def test_a_replayed_frame_costs_the_robot_no_air_time(seed: int) -> None:
+    s = summary("replay-flood", seed)
+    link = s["link"]
+    assert link["attacker_sent"] == 1000 and link["stale"] >= 990, link
+    # The robot answered none of the replays: all its air time is replies to the operator's
+    # own transmissions, at most one per frame.
+    assert link["answered_retries"] + link["executed"] <= link["transmissions"], link
+    assert link["robot_airtime_share"] <= 0.10, link
+    _operator_kept_command(link)
+    last = link["exchanges"][-1]
+    assert last["sent_s"] > link["attacker_done_s"], (last, link["attacker_done_s"])
+    assert last["outcome"] == "executed" and last["attempts"] <= 2, last
+    assert s["depth_err_max_m"] <= 0.01 and s["heading_err_max_deg"] <= 3.0, s
+
+
 def test_attacker_gets_nothing_accepted() -> None:
     s = summary("attack", 1)
     link = s["link"]
     assert link["attacker_sent"] >= 2000, link
     assert link["attacker_accepted"] == 0, link
-    # Almost every attacker frame reached the robot and was dropped silently.
-    assert link["rejected"] >= 1900, link
-    assert link["repeats"] <= 10, "replays of the last frame are answered at most 10 times"
+    # Almost every attacker frame reached the robot and was dropped silently, unanswered.
+    assert link["rejected"] + link["stale"] >= 1900, link
+    assert link["answered_retries"] + link["executed"] <= link["transmissions"], link
     # Only the operator's commands were executed, each once; the robot kept holding until the
     # jamming cut it off from the operator for link_loss_s, then it surfaced.
-    got = [e["reply"] for e in link["exchanges"]]
-    executed = sum(r is not None for r in got)
-    assert link["executed"] == executed, link
+    for e in link["exchanges"]:
+        assert len(e["executed_ids"]) <= 1, e
     assert s["depth_err_max_m"] <= 0.01 and s["heading_err_max_deg"] <= 3.0, s
     fired = [(f["kind"], f["action"]) for f in s["failsafes"]]
     assert fired == [("link_loss", "SURFACE")], fired
@@ -59,10 +101,10 @@ def test_attacker_gets_nothing_accepted() -> None:
     # After the attack: the first frame is answered on its first attempt, clear gives the helm
     # back, and the operator's next command is carried out.
     after = [e for e in link["exchanges"] if e["sent_s"] > link["attacker_done_s"]]
-    assert [(e["command"], e["reply"]) for e in after] == [
-        ("status", "ACK"),
-        ("clear", "ACK"),
-        ("depth", "ACK"),
+    assert [(e["command"], e["outcome"]) for e in after] == [
+        ("status", "executed"),
+        ("clear", "executed"),
+        ("depth", "executed"),
     ], after
     assert after[0]["attempts"] == 1, after
 
@@ -93,8 +135,14 @@ score_from_s: 0
 """
     )
     s = run_scenario(load_scenario(str(scn)), log_dir=tmp_path)
-    replies = [e["reply"] for e in s["link"]["exchanges"]]
-    assert replies == ["ACK", "NAK OUT_OF_RANGE", "NAK NOT_AT_SURFACE", "NAK OUT_OF_RANGE", "ACK"]
+    replies = [(e["outcome"], e["reply"]) for e in s["link"]["exchanges"]]
+    assert replies == [
+        ("executed", "ACK"),
+        ("refused", "NAK OUT_OF_RANGE"),
+        ("refused", "NAK NOT_AT_SURFACE"),
+        ("refused", "NAK OUT_OF_RANGE"),
+        ("executed", "ACK"),
+    ], replies
     log = read_telemetry(s["log"])
     assert set(log["mode"][-100:]) == {"HOLD"}, "the refused MOTORS command did not leave HOLD"
     assert np.nanmax(log["depth_sp_m"]) < 1.05, "the refused depth did not become a setpoint"

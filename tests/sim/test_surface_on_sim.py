@@ -1,4 +1,5 @@
-"""The surface console against a fake robot on simulated modems: replies, retries, forgeries.
+"""The surface console against the robot's CommandLink on simulated modems: replies, retries,
+forgeries, the queue, the emergency broadcast.
 
 Both modems are SimNanomodems on one AcousticChannel, driven in-process by the Nanomodem driver
 in virtual time (hw_sim.vtime), so lossy runs of minutes take milliseconds. One test runs the whole
@@ -24,22 +25,28 @@ from hw_sim.acoustic import AcousticChannel
 from hw_sim.modem import SimNanomodem
 from hw_sim.pty_bridge import open_pty_modem
 from hw_sim.vtime import VirtualTimeLoop
+from zodiaq_fw.command_link import CommandLink
 from zodiaq_fw.drivers.nanomodem import Nanomodem
 from zodiaq_fw.drivers.nanomodem_protocol import Received
-from zodiaq_fw.errors import LinkError
+from zodiaq_fw.hal import InlineBusWorker
 from zodiaq_fw.link import frames
-from zodiaq_fw.link.auth import ReplayGuard, Verdict
 from zodiaq_fw.link.commands import (
+    AccelCommand,
     Command,
     CommandLimits,
     DepthCommand,
+    HoldCommand,
     NakReason,
     RotateCommand,
     StatusCommand,
+    StopCommand,
+    SurfaceCommand,
     validate,
 )
+from zodiaq_fw.link.delivery import INITIAL_TIMEOUT_S, Order, Outcome
 from zodiaq_fw.link.keyfile import SequenceStore
-from zodiaq_fw.tools.surface import SurfaceClient, format_exchange, surface_main
+from zodiaq_fw.tools.surface import surface_main
+from zodiaq_fw.tools.surface_client import SurfaceClient, order_line
 
 T = TypeVar("T")
 KEY = bytes(range(32))
@@ -64,60 +71,67 @@ def run(main: Callable[[], Awaitable[T]]) -> T:
         loop.close()
 
 
+class RobotModem:
+    """The robot's Nanomodem as CommandLink sees it, with a tap on its replies.
+
+    mute: hear and execute, never reply; forge_first: a wrong-key ACK before each genuine reply.
+    """
+
+    def __init__(self, modem: Nanomodem, *, mute: bool = False, forge_first: bool = False) -> None:
+        self._modem = modem
+        self.mute = mute
+        self.forge_first = forge_first
+        self.replies: list[bytes] = []
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self._modem, name)
+
+    async def unicast(self, addr: int, payload: bytes) -> None:
+        if self.forge_first:
+            genuine = frames.decode_reply(payload, KEY, ROBOT)
+            forged_status = replace(ROBOT_STATUS, depth_m=9.99)
+            forged = frames.encode_reply(genuine.seq, True, None, forged_status, WRONG_KEY, ROBOT)
+            await self._modem.unicast(addr, forged)
+        if not self.mute:
+            self.replies.append(bytes(payload))
+            await self._modem.unicast(addr, payload)
+
+
 @dataclass
-class FakeRobot:
-    """The robot's side of the link: auth, replay guard, execute-once, a reply per command."""
+class Robot:
+    """The robot's end: the firmware's CommandLink with an execute that records and validates."""
 
-    modem: Nanomodem
-    key: bytes = KEY
-    forge_first: bool = False  # send a wrong-key ACK before each genuine reply
-    mute: bool = False  # hear and execute, never reply
-    surface_store: SequenceStore | None = None  # to check the surface saved seq before sending
-    guard: ReplayGuard = field(default_factory=lambda: ReplayGuard(0))
-    executed: list[tuple[int, Command]] = field(default_factory=list)
-    frames_by_seq: dict[int, list[bytes]] = field(default_factory=dict)
-    repeats_n: int = 0
-    stored_seq_at_arrival: list[tuple[int, int]] = field(default_factory=list)
-    reply_errors: list[str] = field(default_factory=list)
+    link: CommandLink
+    modem: RobotModem
+    executed: list[Command] = field(default_factory=list)
+    stored_at_arrival: list[int] = field(default_factory=list)  # surface store at each execute
 
-    async def serve(self) -> None:
-        while True:
-            packet = await self.modem.received().get()
-            try:
-                seq, cmd = frames.decode_command(packet.payload, self.key, ROBOT)
-            except LinkError:
-                continue
-            frame = bytes(packet.payload)
-            self.frames_by_seq.setdefault(seq, []).append(frame)
-            if self.surface_store is not None:
-                self.stored_seq_at_arrival.append((seq, self.surface_store.load()))
-            verdict = self.guard.check(seq, frame)
-            if verdict is Verdict.REPLAY:
-                continue
-            if verdict is Verdict.NEW:
-                reason = validate(cmd, LIMITS)
-                reply = frames.encode_reply(
-                    seq, reason is None, reason, ROBOT_STATUS, self.key, ROBOT
-                )
-                self.guard.accept(seq, frame, reply)
-                self.executed.append((seq, cmd))
-            else:
-                self.repeats_n += 1
-                assert self.guard.last_reply is not None
-                reply = self.guard.last_reply
-            await self._answer(seq, reply)
+    @property
+    def executed_seqs(self) -> list[int]:
+        return [seq for _, seq, _ in self.link.executed_log]
 
-    async def _answer(self, seq: int, reply: bytes) -> None:
-        await asyncio.sleep(REPLY_DELAY_S)
-        try:
-            if self.forge_first:
-                forged_status = replace(ROBOT_STATUS, depth_m=9.99)
-                forged = frames.encode_reply(seq, True, None, forged_status, WRONG_KEY, ROBOT)
-                await self.modem.unicast(SURFACE, forged)
-            if not self.mute:
-                await self.modem.unicast(SURFACE, reply)
-        except LinkError as err:
-            self.reply_errors.append(str(err))
+
+def make_robot(modem: Nanomodem, folder: Path, surface_store: SequenceStore, **tap: bool) -> Robot:
+    tapped = RobotModem(modem, **tap)
+    robot: Robot
+
+    def execute(cmd: Command) -> NakReason | None:
+        robot.executed.append(cmd)
+        robot.stored_at_arrival.append(surface_store.load())
+        return validate(cmd, LIMITS)
+
+    link = CommandLink(
+        tapped,  # type: ignore[arg-type]  # a tap on the real driver
+        KEY,
+        ROBOT,
+        SURFACE,
+        SequenceStore(folder / "robot.seq"),
+        execute,
+        lambda: ROBOT_STATUS,
+        InlineBusWorker().call,
+    )
+    robot = Robot(link, tapped)
+    return robot
 
 
 @dataclass
@@ -125,38 +139,54 @@ class Pool:
     loop: asyncio.AbstractEventLoop
     channel: AcousticChannel
     surface: Nanomodem
-    robot: FakeRobot | None
+    robot: Robot | None
     store: SequenceStore
 
 
 @asynccontextmanager
 async def pool_of(
-    tmp_path: Path, *, loss: float = 0.0, seed: int = 5, robot: bool = True, **fake: bool
+    tmp_path: Path,
+    *,
+    loss: float = 0.0,
+    seed: int = 5,
+    robot: bool = True,
+    robot_modem_address: int = ROBOT,
+    **fake: bool,
 ) -> AsyncIterator[Pool]:
-    """Surface modem 0 and (unless robot=False) a FakeRobot at modem 7, 14.2 m apart."""
+    """Surface modem 0 and (unless robot=False) the robot (CommandLink) at modem 7, 14.2 m apart."""
     loop = asyncio.get_running_loop()
     channel = AcousticChannel(np.random.default_rng(seed), loop.call_at, loop.time, loss=loss)
     surface_sim = SimNanomodem(SURFACE, channel, lambda: SURFACE_AT, loop.time)
     surface = Nanomodem(surface_sim)
     store = SequenceStore(tmp_path / "surface-7.seq")
     robot_modem = None
-    fake_robot = None
-    task = None
+    robot_side = None
+    tasks = []
     if robot:
-        robot_sim = SimNanomodem(ROBOT, channel, lambda: ROBOT_AT, loop.time)
+        robot_sim = SimNanomodem(robot_modem_address, channel, lambda: ROBOT_AT, loop.time)
         robot_modem = Nanomodem(robot_sim)
-        await robot_modem.open()
-        fake_robot = FakeRobot(robot_modem, surface_store=store, **fake)
-        task = asyncio.create_task(fake_robot.serve())
+        robot_side = make_robot(robot_modem, tmp_path, store, **fake)
+        tasks.append(asyncio.create_task(robot_side.link.run()))
     await surface.open()
     try:
-        yield Pool(loop, channel, surface, fake_robot, store)
+        yield Pool(loop, channel, surface, robot_side, store)
     finally:
-        if task is not None:
+        for task in tasks:
             task.cancel()
+        await asyncio.gather(*tasks, return_exceptions=True)
         await surface.close()
-        if robot_modem is not None:
-            await robot_modem.close()
+
+
+@asynccontextmanager
+async def client_of(pool: Pool, **options: object) -> AsyncIterator[SurfaceClient]:
+    """A SurfaceClient on the pool's surface modem, delivering while the block runs."""
+    client = SurfaceClient(pool.surface, ROBOT, KEY, pool.store, **options)  # type: ignore[arg-type]
+    task = asyncio.create_task(client.run())
+    try:
+        yield client
+    finally:
+        task.cancel()
+        await asyncio.gather(task, return_exceptions=True)
 
 
 @pytest.fixture(autouse=True)
@@ -168,184 +198,226 @@ def _no_stray_threads() -> Iterator[None]:
 
 def test_a_command_gets_its_ack_status_and_range(tmp_path: Path) -> None:
     async def main() -> tuple[object, ...]:
-        async with pool_of(tmp_path) as pool:
-            client = SurfaceClient(pool.surface, ROBOT, KEY, pool.store)
-            ex = await client.send(DepthCommand(1.5))
+        async with pool_of(tmp_path) as pool, client_of(pool) as client:
+            order = await client.send(DepthCommand(1.5))
             assert pool.robot is not None
-            return ex, pool.robot.executed, pool.robot.reply_errors, client.stats
+            return order, pool.robot, client.stats
 
-    ex, executed, reply_errors, stats = run(main)
-    assert ex.seq == 1, f"want seq 1 on a fresh store, got {ex.seq}"
-    assert ex.reply == frames.Reply(1, True, None, ROBOT_STATUS), f"got {ex.reply}"
-    assert ex.range_m is not None and abs(ex.range_m - DISTANCE_M) < RANGE_TOL_M, f"{ex.range_m}"
-    assert ex.attempts == 1, f"want 1 attempt on a clean channel, got {ex.attempts}"
-    # 10-byte command 0.43 s + d/c, the robot's 0.2 s (its modem acks meanwhile), 17-byte reply
-    # 0.5175 s + d/c.
-    want_s = 0.43 + REPLY_DELAY_S + 0.5175 + 2 * DISTANCE_M / 1500.0
-    assert want_s <= ex.elapsed_s < want_s + 0.01, f"want ~{want_s:.3f} s, got {ex.elapsed_s}"
-    assert executed == [(1, DepthCommand(1.5))], f"got {executed}"
-    assert reply_errors == [], f"want the robot's replies all sent, got {reply_errors}"
-    assert (stats.sent, stats.acked, stats.retries) == (1, 1, 0), f"got {stats}"
-    line = format_exchange(ex)
+    order, robot, stats = run(main)
+    assert order.outcome is Outcome.EXECUTED and order.numbers == [1], f"got {order}"
+    assert order.reply is not None and order.reply.seq == frames.make_seq(1, 1)
+    assert order.reply.ack and order.reply.status == ROBOT_STATUS, f"got {order.reply}"
+    assert order.range_m is not None and abs(order.range_m - DISTANCE_M) < RANGE_TOL_M
+    assert (order.attempts, order.transmissions) == (1, 1), "want 1 attempt on a clean channel"
+    # 10-byte command 0.43 s + d/c, the robot's 0.2 s (its modem acks meanwhile), 19-byte reply
+    # 0.5425 s + d/c.
+    want_s = 0.43 + REPLY_DELAY_S + 0.5425 + 2 * DISTANCE_M / 1500.0
+    elapsed = order.ended_s - order.submitted_s
+    assert want_s <= elapsed < want_s + 0.01, f"want ~{want_s:.3f} s, got {elapsed}"
+    assert robot.executed == [DepthCommand(1.5)], f"got {robot.executed}"
+    assert (stats.submitted, stats.transmissions, stats.retries) == (1, 1, 0), f"got {stats}"
+    line = order_line(order)
     want = (
-        "seq 1 depth 1.5 m -> ACK | depth 1.02 m heading 90.0 deg mode HOLD failsafes none "
+        "#1 depth 1.5 m: executed | depth 1.02 m heading 90.0 deg mode HOLD failsafes none "
         "supply 12.1 V | range 14.2 m | 1 attempt, 1.2 s"
     )
     assert line == want, f"want {want!r}, got {line!r}"
 
 
 def test_a_refused_command_gets_its_nak(tmp_path: Path) -> None:
-    async def main() -> object:
-        async with pool_of(tmp_path) as pool:
-            return await SurfaceClient(pool.surface, ROBOT, KEY, pool.store).send(
-                DepthCommand(12.0)
-            )
+    async def main() -> Order:
+        async with pool_of(tmp_path) as pool, client_of(pool) as client:
+            return await client.send(DepthCommand(12.0))
 
-    ex = run(main)
-    assert ex.reply is not None and not ex.reply.ack, f"want a NAK, got {ex.reply}"
-    assert ex.reply.reason is NakReason.OUT_OF_RANGE, f"got {ex.reply.reason}"
-    assert "seq 1 depth 12 m -> NAK OUT_OF_RANGE | depth 1.02 m" in format_exchange(ex)
+    order = run(main)
+    assert order.outcome is Outcome.REFUSED, f"want a NAK, got {order}"
+    assert order.reason is NakReason.OUT_OF_RANGE, f"got {order.reason}"
+    assert order_line(order).startswith("#1 depth 12 m: refused (NAK OUT_OF_RANGE) | depth 1.02")
 
 
-def test_30_percent_loss_every_command_completes_and_executes_once(tmp_path: Path) -> None:
+def test_30_percent_loss_every_command_executes_once(tmp_path: Path) -> None:
     commands = [DepthCommand(0.5 * i) for i in range(20)]
 
     async def main() -> tuple[object, ...]:
-        async with pool_of(tmp_path, loss=0.3, seed=2) as pool:
-            client = SurfaceClient(pool.surface, ROBOT, KEY, pool.store, retries=10)
-            exchanges = [await client.send(cmd) for cmd in commands]
+        async with pool_of(tmp_path, loss=0.3, seed=2) as pool, client_of(pool) as client:
+            orders = [await client.send(cmd) for cmd in commands]
             assert pool.robot is not None
-            return exchanges, pool.robot, client.stats, pool.store.load()
+            return orders, pool.robot, client.stats, client.sent_frames
 
-    exchanges, robot, stats, stored = run(main)
-    assert [ex.seq for ex in exchanges] == list(range(1, 21)), "want seqs 1..20"
-    missing = [ex.seq for ex in exchanges if ex.reply is None or ex.reply.seq != ex.seq]
-    assert missing == [], f"want every command answered, got none for seqs {missing}"
-    assert all(ex.reply is not None and ex.reply.ack for ex in exchanges)
-    assert robot.executed == list(zip(range(1, 21), commands)), f"got {robot.executed}"
-    # The loss really bit: retries happened, and the robot heard some frames more than once ...
+    orders, robot, stats, sent_frames = run(main)
+    assert [o.outcome for o in orders] == [Outcome.EXECUTED] * 20, [o.outcome for o in orders]
+    assert robot.executed == commands, f"want each once, in order, got {robot.executed}"
+    # The loss really bit: retries happened, each retry a new frame (fresh attempt number) ...
     assert stats.retries >= 5, f"want several retries at 30 % loss, got {stats.retries}"
-    assert robot.repeats_n >= 1, "want the robot to have seen repeated frames"
-    # ... each of them byte for byte the first transmission (same seq, same bytes).
-    for seq, sent in robot.frames_by_seq.items():
-        assert len(set(sent)) == 1, f"seq {seq}: want identical retransmissions, got {sent}"
-    assert sum(ex.attempts for ex in exchanges) == 20 + stats.retries
-    assert (stats.sent, stats.acked) == (20, 20), f"got {stats}"
-    assert stored == 20, f"want the store at 20, got {stored}"
+    assert robot.link.stats.retries >= 1, "want the robot to have answered some retries"
+    seqs = [frames.decode_command(f, KEY, ROBOT)[0] for f in sent_frames]
+    assert len(set(seqs)) == len(seqs) == stats.transmissions, "want every transmission new"
+    # ... executed once per command number.
+    numbers = [frames.split_seq(seq)[0] for seq in robot.executed_seqs]
+    assert numbers == sorted(set(numbers)) and len(numbers) == 20, f"got {numbers}"
 
 
 def test_seq_is_saved_before_sending_and_survives_a_new_client(tmp_path: Path) -> None:
     async def main() -> tuple[object, ...]:
         async with pool_of(tmp_path) as pool:
-            first = SurfaceClient(pool.surface, ROBOT, KEY, pool.store)
-            for _ in range(3):
-                await first.send(StatusCommand())
+            async with client_of(pool) as first:
+                for _ in range(3):
+                    await first.send(HoldCommand())
             # A restarted console: new client, new store object on the same file.
-            second = SurfaceClient(pool.surface, ROBOT, KEY, SequenceStore(pool.store.path))
-            ex = await second.send(StatusCommand())
+            pool.store = SequenceStore(pool.store.path)
+            async with client_of(pool) as second:
+                order = await second.send(HoldCommand())
             assert pool.robot is not None
-            return ex, pool.robot
+            return order, pool.robot
 
-    ex, robot = run(main)
-    assert ex.seq == 4, f"want seq 4 after 3 sends, got {ex.seq}"
-    assert ex.reply is not None and ex.reply.ack, f"want the robot to accept seq 4, got {ex.reply}"
-    assert [seq for seq, _ in robot.executed] == [1, 2, 3, 4], f"got {robot.executed}"
-    want = [(seq, seq) for seq in (1, 2, 3, 4)]
-    assert robot.stored_seq_at_arrival == want, f"want (seq, stored) {want}, got " + str(
-        robot.stored_seq_at_arrival
-    )
+    order, robot = run(main)
+    assert order.numbers == [4], f"want number 4 after 3 sends, got {order.numbers}"
+    assert order.outcome is Outcome.EXECUTED, f"want the robot to accept number 4, got {order}"
+    assert [frames.split_seq(s)[0] for s in robot.executed_seqs] == [1, 2, 3, 4]
+    # When the robot executed number n, the surface had already saved it (with its last attempt).
+    want = [frames.make_seq(n, frames.MAX_ATTEMPTS - 1) for n in (1, 2, 3, 4)]
+    assert robot.stored_at_arrival == want, f"want {want}, got {robot.stored_at_arrival}"
 
 
 def test_a_forged_reply_is_ignored(tmp_path: Path) -> None:
-    async def main() -> tuple[object, ...]:
-        async with pool_of(tmp_path, forge_first=True) as pool:
-            ex = await SurfaceClient(pool.surface, ROBOT, KEY, pool.store).send(StatusCommand())
-            assert pool.robot is not None
-            return ex, pool.robot.reply_errors
+    async def main() -> Order:
+        async with pool_of(tmp_path, forge_first=True) as pool, client_of(pool) as client:
+            return await client.send(StatusCommand())
 
-    ex, reply_errors = run(main)
-    assert reply_errors == [], f"want forged and genuine replies both sent, got {reply_errors}"
-    assert ex.reply is not None, "want the genuine reply after the forged one"
-    assert ex.reply.status.depth_m == 1.02, f"want genuine depth 1.02, got {ex.reply.status}"
-    assert ex.attempts == 1, f"got {ex.attempts}"
+    order = run(main)
+    assert order.reply is not None, "want the genuine reply after the forged one"
+    assert order.reply.status.depth_m == 1.02, f"want genuine depth 1.02, got {order.reply}"
+    assert order.attempts == 1, f"got {order.attempts}"
 
 
 def test_garbage_and_other_replies_in_the_queue_are_ignored(tmp_path: Path) -> None:
     async def main() -> tuple[object, ...]:
         async with pool_of(tmp_path) as pool:
             queue = pool.surface.received()
-            genuine_old = frames.encode_reply(9, True, None, ROBOT_STATUS, KEY, ROBOT)
-            other_robot = frames.encode_reply(1, True, None, ROBOT_STATUS, KEY, ROBOT + 1)
-            wrong_key = frames.encode_reply(1, True, None, ROBOT_STATUS, WRONG_KEY, ROBOT)
+            seq = frames.make_seq(1, 1)
+            genuine_old = frames.encode_reply(
+                frames.make_seq(9, 0), True, None, ROBOT_STATUS, KEY, ROBOT
+            )
+            other_robot = frames.encode_reply(seq, True, None, ROBOT_STATUS, KEY, ROBOT + 1)
+            wrong_key = frames.encode_reply(seq, True, None, ROBOT_STATUS, WRONG_KEY, ROBOT)
             for payload in (b"\x00garbage\r\n$", genuine_old, other_robot, wrong_key, b"\xff\xff"):
                 queue.put_nowait(Received("unicast", None, payload))
-            ex = await SurfaceClient(pool.surface, ROBOT, KEY, pool.store).send(StatusCommand())
-            return ex, queue.qsize()
+            async with client_of(pool) as client:
+                order = await client.send(StatusCommand())
+            return order, queue.qsize()
 
-    ex, left_n = run(main)
-    assert ex.reply == frames.Reply(1, True, None, ROBOT_STATUS), f"got {ex.reply}"
-    assert ex.attempts == 1, f"want the real reply at the first attempt, got {ex.attempts}"
+    order, left_n = run(main)
+    assert order.outcome is Outcome.EXECUTED and order.reply is not None
+    assert order.reply.seq == frames.make_seq(1, 1), f"got {order.reply}"
+    assert order.attempts == 1, f"want the real reply at the first attempt, got {order.attempts}"
     assert left_n == 0, f"want the queue drained, {left_n} left"
 
 
-def test_a_mute_robot_makes_the_client_give_up_after_its_retries(tmp_path: Path) -> None:
+def test_a_mute_robot_ends_unknown_after_its_retries(tmp_path: Path) -> None:
     async def main() -> tuple[object, ...]:
-        async with pool_of(tmp_path, mute=True) as pool:
-            client = SurfaceClient(
-                pool.surface, ROBOT, KEY, pool.store, retries=2, retry_jitter_s=0.0
-            )
-            ex = await client.send(StatusCommand())
+        async with pool_of(tmp_path, mute=True) as pool, client_of(pool, retries=2) as client:
+            order = await client.send(DepthCommand(1.0))
             assert pool.robot is not None
-            return ex, pool.robot, client.stats
+            return order, pool.robot, client
 
-    ex, robot, stats = run(main)
-    assert ex.reply is None, f"want no reply, got {ex.reply}"
-    assert ex.attempts == 3, f"want 1 + 2 retries, got {ex.attempts}"
-    assert ex.range_m is not None and abs(ex.range_m - DISTANCE_M) < RANGE_TOL_M
-    # Each attempt: 0.405 s packet, its ack back, then the 4 s reply timeout.
-    want_s = 3 * (0.405 + 0.105 + 2 * DISTANCE_M / 1500.0 + 4.0)
-    assert want_s <= ex.elapsed_s < want_s + 0.2, f"want ~{want_s:.2f} s, got {ex.elapsed_s}"
-    assert robot.executed == [(1, StatusCommand())], f"want one execution, got {robot.executed}"
-    assert robot.repeats_n == 2, f"want 2 repeats seen, got {robot.repeats_n}"
-    assert (stats.sent, stats.acked, stats.retries) == (1, 0, 2), f"got {stats}"
-    want_line = "seq 1 status -> no reply | range 14.2 m | 3 attempts,"
-    assert format_exchange(ex).startswith(want_line), f"got {format_exchange(ex)!r}"
+    order, robot, client = run(main)
+    assert order.outcome is Outcome.UNKNOWN and order.reply is None, f"got {order}"
+    assert order.attempts == 3, f"want 1 + 2 retries, got {order.attempts}"
+    assert order.range_m is not None and abs(order.range_m - DISTANCE_M) < RANGE_TOL_M
+    assert robot.executed == [DepthCommand(1.0)], "want one execution: it may have been executed"
+    # Retries go as pairs of copies: four retry frames, one reply (into the void) per attempt.
+    stats = robot.link.stats
+    assert (stats.retries, stats.replies_sent) == (4, 3), f"got {stats}"
+    assert order_line(order).startswith("#1 depth 1 m: unknown | range 14.2 m | 3 attempts,")
+
+
+def test_an_unknown_is_settled_by_the_next_reply(tmp_path: Path) -> None:
+    async def main() -> tuple[object, ...]:
+        async with pool_of(tmp_path, mute=True) as pool, client_of(pool, retries=1) as client:
+            order = await client.send(DepthCommand(1.0))
+            assert order.outcome is Outcome.UNKNOWN
+            assert pool.robot is not None
+            pool.robot.modem.mute = False  # the water clears
+            await client.until(lambda: order.executed is not None)
+            return order, client
+
+    order, client = run(main)
+    assert order.outcome is Outcome.EXECUTED and order.settled_by == 2, f"got {order}"
+    polls = [o for o in client.dispatcher.orders if o.internal]
+    assert [type(o.command) for o in polls] == [StatusCommand], "want one status poll to settle"
 
 
 def test_no_robot_at_all_gives_up_on_modem_timeouts(tmp_path: Path) -> None:
-    async def main() -> object:
-        async with pool_of(tmp_path, robot=False) as pool:
-            return await SurfaceClient(
-                pool.surface, ROBOT, KEY, pool.store, retries=1, retry_jitter_s=0.0
-            ).send(StatusCommand())
+    async def main() -> Order:
+        async with pool_of(tmp_path, robot=False) as pool, client_of(pool, retries=1) as client:
+            return await client.send(StatusCommand())
 
-    ex = run(main)
-    assert (ex.reply, ex.range_m, ex.attempts) == (None, None, 2), f"got {ex}"
-    # Each attempt ends with the modem's #TO 4 s after its 0.405 s packet.
-    assert 2 * 4.405 <= ex.elapsed_s < 2 * 4.405 + 0.2, f"got {ex.elapsed_s}"
+    order = run(main)
+    assert (order.reply, order.range_m, order.attempts) == (None, None, 2), f"got {order}"
+    # Each attempt ends with the modem's #TO 4 s after its 0.405 s packet, with a random pause
+    # of at most 1 s between them.
+    elapsed = order.ended_s - order.submitted_s
+    assert 2 * 4.405 <= elapsed < 2 * 4.405 + 1.2, f"got {elapsed}"
 
 
 def test_link_errors_count_as_failed_attempts(tmp_path: Path) -> None:
     async def main() -> tuple[object, ...]:
         async with pool_of(tmp_path) as pool:
             await pool.surface.close()  # unplugged: every command raises LinkError
-            client = SurfaceClient(
-                pool.surface,
-                ROBOT,
-                KEY,
-                pool.store,
-                retries=3,
-                reply_timeout_s=1.5,
-                retry_jitter_s=0.0,
-            )
-            ex = await client.send(StatusCommand())
-            return ex, pool.store.load(), client.stats
+            async with client_of(pool, retries=3) as client:
+                order = await client.send(DepthCommand(1.0))
+                await asyncio.sleep(120.0)
+            return order, pool.store.load(), client.stats, client.dispatcher.orders
 
-    ex, stored, stats = run(main)
-    assert (ex.reply, ex.attempts) == (None, 4), f"want 4 failed attempts, got {ex}"
-    assert 4 * 1.5 <= ex.elapsed_s < 4 * 1.5 + 0.01, f"want 4 waits of 1.5 s, got {ex.elapsed_s}"
-    assert stored == 1, f"want seq 1 consumed, got {stored}"
-    assert stats.retries == 3, f"got {stats}"
+    order, stored, stats, orders = run(main)
+    assert (order.outcome, order.attempts) == (Outcome.UNKNOWN, 4), f"got {order}"
+    # Each attempt waited out a reply timeout (the frame may have left before the modem failed).
+    # With no round trip measured the timeout is delivery.INITIAL_TIMEOUT_S.
+    assert order.ended_s - order.submitted_s >= 4 * INITIAL_TIMEOUT_S, f"got {order}"
+    # Then one status poll to settle it, which went the same way, and no more polls.
+    assert [(o.internal, o.outcome) for o in orders] == [
+        (False, Outcome.UNKNOWN),
+        (True, Outcome.UNKNOWN),
+    ], orders
+    assert stored == frames.make_seq(2, frames.MAX_ATTEMPTS - 1), "want numbers 1 and 2 used"
+    assert stats.retries == 3 + 3, f"got {stats}"
+
+
+def test_stop_typed_behind_a_retried_command_goes_first(tmp_path: Path) -> None:
+    async def main() -> tuple[object, ...]:
+        async with pool_of(tmp_path) as pool, client_of(pool) as client:
+            pool.channel.add_silence(pool.loop.time(), 10.0)
+            accel = client.submit(AccelCommand(0.006, 0.0))
+            depth = client.submit(DepthCommand(1.5))
+            await asyncio.sleep(10.0)
+            stop = client.submit(StopCommand())
+            await client.until(client.idle)
+            assert pool.robot is not None
+            return accel, depth, stop, pool.robot
+
+    accel, depth, stop, robot = run(main)
+    assert robot.executed == [StopCommand()], f"want only STOP executed, got {robot.executed}"
+    assert stop.outcome is Outcome.EXECUTED and stop.attempts == 1, f"got {stop}"
+    assert stop.transmissions == 2, "an urgent attempt is a pair of copies"
+    assert accel.outcome is Outcome.SUPERSEDED and accel.attempts >= 2, f"got {accel}"
+    assert depth.outcome is Outcome.SUPERSEDED and depth.attempts == 0, f"got {depth}"
+
+
+def test_surface_unacknowledged_goes_out_as_an_emergency_broadcast(tmp_path: Path) -> None:
+    # The robot's modem came back from a brown-out with another address: unicasts to 7 find
+    # nobody, but a broadcast reaches it, and its reply (a unicast to the surface) comes back.
+    async def main() -> tuple[object, ...]:
+        async with pool_of(tmp_path, robot_modem_address=9) as pool, client_of(pool) as client:
+            order = client.submit(SurfaceCommand())
+            await client.until(lambda: not order.outcome.live)
+            assert pool.robot is not None
+            return order, client.stats, pool.robot
+
+    order, stats, robot = run(main)
+    assert stats.broadcasts == 1, f"want one broadcast copy, got {stats}"
+    assert order.outcome is Outcome.EXECUTED and order.attempts == 2, f"got {order}"
+    assert robot.executed == [SurfaceCommand()], f"want it executed once, got {robot.executed}"
+    assert frames.split_seq(robot.executed_seqs[0]) == (1, 5), "the broadcast's attempt number"
 
 
 # --- the console over a real pty, in real time ----------------------------------------------------
@@ -358,20 +430,18 @@ def _key_file(tmp_path: Path) -> Path:
     return path
 
 
-def _on_pty(tmp_path: Path, words: list[str]) -> tuple[int, FakeRobot, int]:
-    """surface_main(--port <pty> ... words) in a worker thread against a FakeRobot; real time."""
+def _on_pty(tmp_path: Path, words: list[str]) -> tuple[int, Robot, int]:
+    """surface_main(--port <pty> ... words) in a worker thread against the robot; real time."""
 
-    async def main() -> tuple[int, FakeRobot, int]:
+    async def main() -> tuple[int, Robot, int]:
         loop = asyncio.get_running_loop()
         channel = AcousticChannel(np.random.default_rng(1), loop.call_at, loop.time)
         surface_sim = SimNanomodem(SURFACE, channel, lambda: SURFACE_AT, loop.time)
         bridge = open_pty_modem(surface_sim, loop)
         robot_sim = SimNanomodem(ROBOT, channel, lambda: ROBOT_AT, loop.time)
-        robot_modem = Nanomodem(robot_sim)
-        await robot_modem.open()
-        robot = FakeRobot(robot_modem)
-        task = asyncio.create_task(robot.serve())
         seq_file = tmp_path / "surface.seq"
+        robot = make_robot(Nanomodem(robot_sim), tmp_path, SequenceStore(seq_file))
+        task = asyncio.create_task(robot.link.run())
         argv = ["--port", bridge.path, "--robot", str(ROBOT), "--key", str(_key_file(tmp_path))]
         argv += ["--seq-file", str(seq_file), *words]
         try:
@@ -379,7 +449,7 @@ def _on_pty(tmp_path: Path, words: list[str]) -> tuple[int, FakeRobot, int]:
             code = await asyncio.to_thread(surface_main, argv)
         finally:
             task.cancel()
-            await robot_modem.close()
+            await asyncio.gather(task, return_exceptions=True)
             bridge.close()
         return code, robot, SequenceStore(seq_file).load()
 
@@ -391,7 +461,7 @@ def test_one_shot_status_over_a_pty(tmp_path: Path, capsys: pytest.CaptureFixtur
     out, err = capsys.readouterr()
     assert code == 0, f"want exit 0 on ACK, got {code}; stderr {err!r}"
     want = re.compile(
-        r"seq 1 status -> ACK \| depth 1\.02 m heading 90\.0 deg mode HOLD failsafes none "
+        r"#1 status: executed \| depth 1\.02 m heading 90\.0 deg mode HOLD failsafes none "
         r"supply 12\.1 V \| range (\d+\.\d) m \| 1 attempt, (\d+\.\d) s\n"
     )
     match = want.fullmatch(out)
@@ -400,16 +470,16 @@ def test_one_shot_status_over_a_pty(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert DISTANCE_M - RANGE_TOL_M < float(match[1]) < 3 * DISTANCE_M, f"got {match[1]} m"
     assert 1.1 <= float(match[2]) < 3.0, f"want ~1.2 s for the exchange, got {match[2]} s"
     assert err == "", f"want nothing on stderr, got {err!r}"
-    assert robot.executed == [(1, StatusCommand())], f"got {robot.executed}"
-    assert stored == 1, f"want seq 1 stored, got {stored}"
+    assert robot.executed == [StatusCommand()], f"got {robot.executed}"
+    assert stored == frames.make_seq(1, frames.MAX_ATTEMPTS - 1), f"want number 1, got {stored}"
 
 
 def test_one_shot_nak_exits_1(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     code, robot, _ = _on_pty(tmp_path, ["depth", "12"])
     out, _ = capsys.readouterr()
     assert code == 1, f"want exit 1 on NAK, got {code}"
-    assert out.startswith("seq 1 depth 12 m -> NAK OUT_OF_RANGE | "), f"got {out!r}"
-    assert robot.executed == [(1, DepthCommand(12.0))], f"got {robot.executed}"
+    assert out.startswith("#1 depth 12 m: refused (NAK OUT_OF_RANGE) | "), f"got {out!r}"
+    assert robot.executed == [DepthCommand(12.0)], f"got {robot.executed}"
 
 
 def test_interactive_session_over_a_pty(
@@ -419,11 +489,12 @@ def test_interactive_session_over_a_pty(
     code, robot, stored = _on_pty(tmp_path, [])
     out, err = capsys.readouterr()
     assert code == 0, f"want exit 0 after quit, got {code}; stderr {err!r}"
-    assert robot.executed == [(1, RotateCommand(-45.0))], f"want the rotate, got {robot.executed}"
-    assert stored == 1, f"want seq 1 stored, got {stored}"
-    assert "  motors N=T [N=T ...]" in out, f"want the help listing, got {out!r}"
-    assert "zodiaq> seq 1 rotate -45 deg -> ACK | " in out, f"got {out!r}"
-    want_err = "depth: M 'deep' is not a number; syntax: depth M  (metres, positive down)\n"
+    assert robot.executed == [RotateCommand(-45.0)], f"want the rotate, got {robot.executed}"
+    assert stored == frames.make_seq(1, frames.MAX_ATTEMPTS - 1), f"want number 1, got {stored}"
+    assert "motors N=T" in out, f"want the help listing, got {out!r}"
+    assert "#1 rotate -45 deg: queued" in out, f"got {out!r}"
+    assert "#1 rotate -45 deg: executed | " in out, f"got {out!r}"
+    want_err = "depth: M 'deep' is not a number; syntax: depth M  (M: 0..65.535 m, positive down)\n"
     assert err == want_err, f"want {want_err!r}, got {err!r}"
     alive = [t.name for t in threading.enumerate() if t.name == "surface-console"]
     assert alive == [], f"want the console thread ended, got {alive}"

@@ -1,4 +1,7 @@
-"""Frame codec and command set: round trips, sizes, rejection of corrupted frames, validate()."""
+"""Frame codec and command set: round trips, sizes, rejection of corrupted frames, validate().
+
+Also the version 2 additions: the seq layout, the reply's history and the broadcast tag domain.
+"""
 
 from __future__ import annotations
 
@@ -36,8 +39,13 @@ from zodiaq_fw.link.commands import (
     validate,
 )
 from zodiaq_fw.link.frames import (
+    ATTEMPT_BITS,
+    BROADCAST,
+    MAX_ATTEMPTS,
+    NUMBER_MAX,
     REPLY_LEN,
     SEQ_MAX,
+    History,
     Reply,
     Status,
     UndecodableCommandError,
@@ -45,6 +53,8 @@ from zodiaq_fw.link.frames import (
     decode_reply,
     encode_command,
     encode_reply,
+    make_seq,
+    split_seq,
 )
 
 KEY = bytes(range(32))
@@ -53,6 +63,7 @@ ADDR = 7
 LIMITS = CommandLimits(max_depth_m=2.5, cap=0.8, max_accel_mps2=0.1)
 CRAWL = MotorsCommand.of({6: 0.5, 8: 0.5, 10: -0.5, 12: -0.5})
 REJECTED = (FrameError, AuthError)
+SEQ = make_seq(1, 0)  # the first seq of a fresh key
 
 
 def grid(lo_raw: int, hi_raw: int, scale: int) -> st.SearchStrategy[float]:
@@ -84,7 +95,7 @@ EXACT_COMMANDS: st.SearchStrategy[Command] = st.one_of(
     st.builds(MissionStartCommand, st.sampled_from(MissionId)),
     st.builds(CameraCommand, st.sampled_from(CameraAction)),
 )
-SEQS = st.integers(1, SEQ_MAX)
+SEQS = st.integers(1 << ATTEMPT_BITS, SEQ_MAX)  # command number >= 1
 STATUSES = st.builds(
     Status,
     depth_m=st.none() | grid(0, 0xFFFE, 1000),
@@ -94,6 +105,9 @@ STATUSES = st.builds(
     supply_v=st.none() | grid(0, 0xFFFE, 100),
 )
 REASONS = st.none() | st.sampled_from(NakReason)
+HISTORIES = st.integers(0, 8).flatmap(
+    lambda known: st.builds(History, st.integers(0, (1 << known) - 1), st.just(known))
+)
 
 
 def flips(frame: bytes) -> list[bytes]:
@@ -116,28 +130,32 @@ def test_every_command_round_trips(cmd: Command, seq: int) -> None:
     assert 8 <= len(frame) <= 64, f"want 8..64 bytes, got {len(frame)}"
 
 
-@given(SEQS, REASONS, STATUSES)
-def test_every_reply_round_trips(seq: int, reason: NakReason | None, status: Status) -> None:
-    frame = encode_reply(seq, reason is None, reason, status, KEY, ADDR)
+@given(SEQS, REASONS, STATUSES, HISTORIES)
+def test_every_reply_round_trips(
+    seq: int, reason: NakReason | None, status: Status, history: History
+) -> None:
+    frame = encode_reply(seq, reason is None, reason, status, KEY, ADDR, history)
     got = decode_reply(frame, KEY, ADDR)
-    want = Reply(seq=seq, ack=reason is None, reason=reason, status=status)
+    want = Reply(seq=seq, ack=reason is None, reason=reason, status=status, history=history)
     assert got == want, f"want {want}, got {got}"
-    assert len(frame) == REPLY_LEN == 17
+    assert len(frame) == REPLY_LEN == 19
 
 
 def test_depth_frame_layout_and_tag_are_the_documented_ones() -> None:
     frame = encode_command(DepthCommand(1.5), 0x010203, KEY, ADDR)
-    # header 0x45 = version 1 << 6 | command kind 0 << 5 | DEPTH id 5; seq; 1500 mm = 0x05DC
-    body = bytes([0x45, 0x01, 0x02, 0x03, 0x05, 0xDC])
+    # header 0x85 = version 2 << 6 | command kind 0 << 5 | DEPTH id 5; seq; 1500 mm = 0x05DC
+    body = bytes([0x85, 0x01, 0x02, 0x03, 0x05, 0xDC])
     want_tag = hmac.new(KEY, bytes([ADDR]) + body, hashlib.sha256).digest()[:4]
     assert frame == body + want_tag, f"want {(body + want_tag).hex()}, got {frame.hex()}"
 
 
 def test_reply_layout_is_the_documented_one() -> None:
     status = Status(depth_m=1.234, heading_deg=270.5, mode=2, failsafes=0x0102, supply_v=12.34)
-    frame = encode_reply(0x0A0B0C, False, NakReason.BUSY, status, KEY, ADDR)
-    # header 0x64 = 1 << 6 | reply kind 1 << 5 | BUSY 4; depth 1234; heading 27050; mode; mask; 1234
-    body = bytes.fromhex("640a0b0c04d269aa02010204d2")
+    history = History(executed=0b101, known=3)
+    frame = encode_reply(0x0A0B0C, False, NakReason.BUSY, status, KEY, ADDR, history)
+    # header 0xA4 = 2 << 6 | reply kind 1 << 5 | BUSY 4; depth 1234; heading 27050; mode; mask;
+    # supply 1234; history mask 0x05, known 3
+    body = bytes.fromhex("a40a0b0c04d269aa02010204d20503")
     assert frame[:-4] == body, f"want {body.hex()}, got {frame[:-4].hex()}"
 
 
@@ -181,7 +199,7 @@ def test_typical_commands_fit_in_12_bytes() -> None:
 
 @pytest.mark.parametrize(
     ("n_bytes", "want_s"),
-    [(2, 0.33), (8, 0.405), (10, 0.43), (12, 0.455), (17, 0.5175), (22, 0.58), (64, 1.105)],
+    [(2, 0.33), (8, 0.405), (10, 0.43), (12, 0.455), (19, 0.5425), (22, 0.58), (64, 1.105)],
 )
 def test_airtime_table_matches_hardware_md(n_bytes: int, want_s: float) -> None:
     got = air_time_s(n_bytes)
@@ -189,7 +207,7 @@ def test_airtime_table_matches_hardware_md(n_bytes: int, want_s: float) -> None:
 
 
 def test_crawl_gait_round_trips_with_both_spin_directions() -> None:
-    _, got = decode_command(encode_command(CRAWL, 5, KEY, ADDR), KEY, ADDR)
+    _, got = decode_command(encode_command(CRAWL, SEQ, KEY, ADDR), KEY, ADDR)
     assert isinstance(got, MotorsCommand)
     want = [0, 0, 0, 0, 0, 63, 0, 63, 0, -63, 0, -63]  # 0.5 * 127 = 63.5 toward zero
     assert [round(t * 127) for t in got.throttles] == want, f"want {want}, got {got.throttles}"
@@ -197,7 +215,7 @@ def test_crawl_gait_round_trips_with_both_spin_directions() -> None:
 
 def test_heading_wraps_to_0_360() -> None:
     for heading_deg, want in [(359.996, 0.0), (-90.0, 270.0), (720.25, 0.25)]:
-        frame = encode_command(HeadingCommand(heading_deg), 1, KEY, ADDR)
+        frame = encode_command(HeadingCommand(heading_deg), SEQ, KEY, ADDR)
         _, got = decode_command(frame, KEY, ADDR)
         assert got == HeadingCommand(want), f"{heading_deg}: want {want}, got {got}"
 
@@ -219,10 +237,10 @@ def test_heading_wraps_to_0_360() -> None:
 )
 def test_encode_refuses_values_the_fields_cannot_hold(cmd: Command) -> None:
     with pytest.raises(ValueError):
-        encode_command(cmd, 1, KEY, ADDR)
+        encode_command(cmd, SEQ, KEY, ADDR)
 
 
-@pytest.mark.parametrize("seq", [0, SEQ_MAX + 1, -1])
+@pytest.mark.parametrize("seq", [0, 1, (1 << ATTEMPT_BITS) - 1, SEQ_MAX + 1, -1])
 def test_encode_refuses_seq_outside_the_field(seq: int) -> None:
     with pytest.raises(ValueError, match="seq"):
         encode_command(StopCommand(), seq, KEY, ADDR)
@@ -238,18 +256,18 @@ def test_quantization_never_grows_a_value(
     rotate_deg: float, accel_mps2: float, duration_s: float, throttles: list[float]
 ) -> None:
     """Toward zero: whatever passed validate() on the surface passes on the robot too."""
-    pairs = [
+    pairs: list[tuple[Command, str, float]] = [
         (RotateCommand(rotate_deg), "delta_deg", 0.1),
         (AccelCommand(accel_mps2, -accel_mps2, duration_s), "x_mps2", 1e-4),
         (AccelCommand(accel_mps2, -accel_mps2, duration_s), "duration_s", 0.1),
     ]
     for cmd, name, lsb in pairs:
-        _, got = decode_command(encode_command(cmd, 1, KEY, ADDR), KEY, ADDR)
+        _, got = decode_command(encode_command(cmd, SEQ, KEY, ADDR), KEY, ADDR)
         sent, received = getattr(cmd, name), getattr(got, name)
         assert abs(received) <= abs(sent), f"{name}: sent {sent!r}, got larger {received!r}"
         assert abs(sent) - abs(received) < lsb, f"{name}: sent {sent!r}, got {received!r}"
     motors = MotorsCommand(tuple(throttles))
-    _, got_motors = decode_command(encode_command(motors, 1, KEY, ADDR), KEY, ADDR)
+    _, got_motors = decode_command(encode_command(motors, SEQ, KEY, ADDR), KEY, ADDR)
     assert isinstance(got_motors, MotorsCommand)
     for sent_t, got_t in zip(throttles, got_motors.throttles):
         assert abs(got_t) <= abs(sent_t) and abs(sent_t) - abs(got_t) < 1 / 127, (sent_t, got_t)
@@ -269,11 +287,11 @@ def test_every_single_bit_flip_of_a_command_is_rejected(cmd: Command, seq: int) 
 
 
 @settings(max_examples=150)
-@given(SEQS, REASONS, STATUSES)
+@given(SEQS, REASONS, STATUSES, HISTORIES)
 def test_every_single_bit_flip_of_a_reply_is_rejected(
-    seq: int, reason: NakReason | None, status: Status
+    seq: int, reason: NakReason | None, status: Status, history: History
 ) -> None:
-    frame = encode_reply(seq, reason is None, reason, status, KEY, ADDR)
+    frame = encode_reply(seq, reason is None, reason, status, KEY, ADDR, history)
     for i, mutated in enumerate(flips(frame)):
         with pytest.raises(REJECTED):
             decode_reply(mutated, KEY, ADDR)
@@ -307,7 +325,7 @@ def test_wrong_key_or_robot_address_is_an_auth_error(cmd: Command, seq: int) -> 
 
 def test_reply_with_wrong_key_or_address_is_an_auth_error() -> None:
     status = Status(1.0, 90.0, 1, 0, 12.0)
-    frame = encode_reply(3, True, None, status, KEY, ADDR)
+    frame = encode_reply(SEQ, True, None, status, KEY, ADDR)
     with pytest.raises(AuthError):
         decode_reply(frame, OTHER_KEY, ADDR)
     with pytest.raises(AuthError):
@@ -317,11 +335,11 @@ def test_reply_with_wrong_key_or_address_is_an_auth_error() -> None:
 def test_a_reply_never_passes_for_a_command_nor_the_reverse() -> None:
     """Reflection: an eavesdropper sending the robot's own replies back to it."""
     status = Status(1.0, 90.0, 1, 0, 12.0)
-    reply = encode_reply(3, True, None, status, KEY, ADDR)
+    reply = encode_reply(SEQ, True, None, status, KEY, ADDR)
     with pytest.raises(FrameError, match="other direction"):
         decode_command(reply, KEY, ADDR)
-    # A 17-byte command (MOTORS with 7 motors) has a reply's length but a command header.
-    command = encode_command(MotorsCommand.of({m: 0.5 for m in range(1, 8)}), 3, KEY, ADDR)
+    # A 19-byte command (MOTORS with 9 motors) has a reply's length but a command header.
+    command = encode_command(MotorsCommand.of({m: 0.5 for m in range(1, 10)}), SEQ, KEY, ADDR)
     assert len(command) == REPLY_LEN
     with pytest.raises(FrameError, match="other direction"):
         decode_reply(command, KEY, ADDR)
@@ -329,30 +347,28 @@ def test_a_reply_never_passes_for_a_command_nor_the_reverse() -> None:
 
 def test_100000_random_and_mutated_frames_are_all_rejected() -> None:
     rng = random.Random(20250101)
+    commands: list[Command] = [
+        HoldCommand(),
+        DepthCommand(1.0),
+        HeadingCommand(45.0),
+        RotateCommand(-90.0),
+        AccelCommand(0.01, 0.0),
+        AccelCommand(0.0, -0.01, 20.0),
+        CRAWL,
+        MotorsCommand((0.3,) * 12),
+        MissionStartCommand(MissionId.SQUARE),
+        CameraCommand(CameraAction.STILL),
+    ]
     valid = [
-        encode_command(cmd, seq, KEY, ADDR)
-        for seq, cmd in enumerate(
-            [
-                HoldCommand(),
-                DepthCommand(1.0),
-                HeadingCommand(45.0),
-                RotateCommand(-90.0),
-                AccelCommand(0.01, 0.0),
-                AccelCommand(0.0, -0.01, 20.0),
-                CRAWL,
-                MotorsCommand((0.3,) * 12),
-                MissionStartCommand(MissionId.SQUARE),
-                CameraCommand(CameraAction.STILL),
-            ],
-            start=1,
-        )
+        encode_command(cmd, make_seq(number, 0), KEY, ADDR)
+        for number, cmd in enumerate(commands, start=1)
     ]
     accepted = []
     for i in range(100_000):
         if i % 2:
             frame = rng.randbytes(rng.randrange(0, 70))
             if i % 4 == 1 and len(frame) > 0:
-                frame = bytes([0x40 | frame[0] & 0x1F]) + frame[1:]  # valid header: reach the tag
+                frame = bytes([0x80 | frame[0] & 0x1F]) + frame[1:]  # valid header: reach the tag
         else:
             mutated = bytearray(rng.choice(valid))
             for _ in range(rng.randrange(1, 4)):
@@ -376,26 +392,26 @@ def test_100000_random_and_mutated_frames_are_all_rejected() -> None:
     assert accepted == [], f"want no frame accepted, got {accepted[:5]}"
 
 
-def _forge(header: int, seq: int, args: bytes) -> bytes:
+def _forge(header: int, seq: int, args: bytes, address: int = ADDR) -> bytes:
     """An authentic frame with arbitrary content, as only a key holder could make it."""
     body = bytes([header]) + seq.to_bytes(3, "big") + args
-    return body + compute_tag(KEY, ADDR, body)
+    return body + compute_tag(KEY, address, body)
 
 
 @pytest.mark.parametrize(
     ("header", "args", "want_reason"),
     [
-        (0x40 | 31, b"", NakReason.UNKNOWN_COMMAND),
-        (0x40 | 0, b"", NakReason.UNKNOWN_COMMAND),
-        (0x45, b"\x01", NakReason.BAD_VALUE),  # DEPTH with 1 arg byte
-        (0x46, (36000).to_bytes(2, "big"), NakReason.BAD_VALUE),  # heading 360.00
-        (0x42, b"\x00", NakReason.BAD_VALUE),  # HOLD with an argument
-        (0x48, b"\x00\x00\x00", NakReason.BAD_VALUE),  # ACCEL with 3 bytes
-        (0x49, b"\x10\x00\x01", NakReason.BAD_VALUE),  # MOTORS bit 12 (no M13)
-        (0x49, b"\x00\x03\x01", NakReason.BAD_VALUE),  # MOTORS mask wants 2 throttles
-        (0x49, b"\x00\x01\x80", NakReason.BAD_VALUE),  # MOTORS throttle -128
-        (0x4A, b"\x05", NakReason.BAD_VALUE),  # unknown mission
-        (0x4D, b"\x00", NakReason.BAD_VALUE),  # unknown camera action
+        (0x80 | 31, b"", NakReason.UNKNOWN_COMMAND),
+        (0x80 | 0, b"", NakReason.UNKNOWN_COMMAND),
+        (0x85, b"\x01", NakReason.BAD_VALUE),  # DEPTH with 1 arg byte
+        (0x86, (36000).to_bytes(2, "big"), NakReason.BAD_VALUE),  # heading 360.00
+        (0x82, b"\x00", NakReason.BAD_VALUE),  # HOLD with an argument
+        (0x88, b"\x00\x00\x00", NakReason.BAD_VALUE),  # ACCEL with 3 bytes
+        (0x89, b"\x10\x00\x01", NakReason.BAD_VALUE),  # MOTORS bit 12 (no M13)
+        (0x89, b"\x00\x03\x01", NakReason.BAD_VALUE),  # MOTORS mask wants 2 throttles
+        (0x89, b"\x00\x01\x80", NakReason.BAD_VALUE),  # MOTORS throttle -128
+        (0x8A, b"\x05", NakReason.BAD_VALUE),  # unknown mission
+        (0x8D, b"\x00", NakReason.BAD_VALUE),  # unknown camera action
     ],
 )
 def test_authentic_but_undecodable_frames_carry_seq_and_nak_reason(
@@ -409,57 +425,191 @@ def test_authentic_but_undecodable_frames_carry_seq_and_nak_reason(
 
 
 def test_tag_is_checked_before_the_command_id_and_args() -> None:
-    forged = bytearray(_forge(0x40 | 31, 9, b"\x01\x02"))
+    forged = bytearray(_forge(0x80 | 31, SEQ, b"\x01\x02"))
     forged[-1] ^= 1
     with pytest.raises(AuthError):
         decode_command(bytes(forged), KEY, ADDR)
 
 
-@pytest.mark.parametrize("header", [0x05, 0x85, 0xC5])
+@pytest.mark.parametrize("header", [0x05, 0x45, 0xC5])
 def test_other_versions_are_frame_errors(header: int) -> None:
     with pytest.raises(FrameError, match="version"):
-        decode_command(_forge(header, 1, b"\x00\x01"), KEY, ADDR)
+        decode_command(_forge(header, SEQ, b"\x00\x01"), KEY, ADDR)
 
 
-def test_authentic_seq_zero_is_rejected() -> None:
-    with pytest.raises(FrameError, match="seq 0"):
-        decode_command(_forge(0x42, 0, b""), KEY, ADDR)
+def test_a_version_1_frame_is_malformed() -> None:
+    """A v1 DEPTH frame as a v1 console made it (header 0x45, seq 1, tag over addr || body)."""
+    body = bytes([0x45, 0x00, 0x00, 0x01, 0x05, 0xDC])
+    v1 = body + hmac.new(KEY, bytes([ADDR]) + body, hashlib.sha256).digest()[:4]
+    with pytest.raises(FrameError, match="version 1, want 2"):
+        decode_command(v1, KEY, ADDR)
+
+
+@pytest.mark.parametrize("seq", [0, 1, 15])
+def test_authentic_command_number_zero_is_rejected(seq: int) -> None:
+    with pytest.raises(FrameError, match="number 0"):
+        decode_command(_forge(0x82, seq, b""), KEY, ADDR)
 
 
 def test_reply_with_unknown_nak_code_or_heading_is_a_frame_error() -> None:
-    status = bytes.fromhex("000000000000000000")
+    status_history = bytes.fromhex("0000000000000000000000")
     with pytest.raises(FrameError, match="NAK reason 31"):
-        decode_reply(_forge(0x60 | 31, 1, status), KEY, ADDR)
+        decode_reply(_forge(0xA0 | 31, SEQ, status_history), KEY, ADDR)
+    bad_heading = bytes.fromhex("00008ca000000000000000")
     with pytest.raises(FrameError, match="heading 36000"):
-        decode_reply(_forge(0x60, 1, bytes.fromhex("00008ca00000000000")), KEY, ADDR)
+        decode_reply(_forge(0xA0, SEQ, bad_heading), KEY, ADDR)
 
 
 def test_unknown_status_values_travel_as_none() -> None:
     status = Status(depth_m=math.nan, heading_deg=None, mode=0, failsafes=0, supply_v=math.inf)
-    got = decode_reply(encode_reply(1, True, None, status, KEY, ADDR), KEY, ADDR).status
+    got = decode_reply(encode_reply(SEQ, True, None, status, KEY, ADDR), KEY, ADDR).status
     want = Status(depth_m=None, heading_deg=None, mode=0, failsafes=0, supply_v=None)
     assert got == want, f"want {want}, got {got}"
 
 
 def test_status_clamps_depth_above_the_surface_to_zero() -> None:
     status = Status(depth_m=-0.02, heading_deg=-0.5, mode=1, failsafes=1, supply_v=700.0)
-    got = decode_reply(encode_reply(1, True, None, status, KEY, ADDR), KEY, ADDR).status
+    got = decode_reply(encode_reply(SEQ, True, None, status, KEY, ADDR), KEY, ADDR).status
     assert (got.depth_m, got.heading_deg, got.supply_v) == (0.0, 359.5, 655.34), f"got {got}"
 
 
 def test_reply_refuses_an_ack_with_reason_and_a_nak_without() -> None:
     status = Status(1.0, 90.0, 1, 0, 12.0)
     with pytest.raises(ValueError):
-        encode_reply(1, True, NakReason.BUSY, status, KEY, ADDR)
+        encode_reply(SEQ, True, NakReason.BUSY, status, KEY, ADDR)
     with pytest.raises(ValueError):
-        encode_reply(1, False, None, status, KEY, ADDR)
+        encode_reply(SEQ, False, None, status, KEY, ADDR)
 
 
 def test_a_wrong_size_key_is_a_programming_error() -> None:
     with pytest.raises(ValueError, match="31 bytes"):
-        encode_command(StopCommand(), 1, KEY[:31], ADDR)
+        encode_command(StopCommand(), SEQ, KEY[:31], ADDR)
     with pytest.raises(ValueError, match="31 bytes"):
-        decode_command(encode_command(StopCommand(), 1, KEY, ADDR), KEY[:31], ADDR)
+        decode_command(encode_command(StopCommand(), SEQ, KEY, ADDR), KEY[:31], ADDR)
+
+
+# ---- version 2: seq layout, reply history, broadcast domain ----------------------------------
+
+
+@given(st.integers(1, NUMBER_MAX), st.integers(0, MAX_ATTEMPTS - 1))
+def test_seq_is_number_then_attempt(number: int, attempt: int) -> None:
+    seq = make_seq(number, attempt)
+    assert seq == number * 32 + attempt and 32 <= seq <= SEQ_MAX, f"got seq {seq}"
+    assert split_seq(seq) == (number, attempt), f"want {(number, attempt)}, got {split_seq(seq)}"
+
+
+def test_seq_layout_constants() -> None:
+    got = (ATTEMPT_BITS, MAX_ATTEMPTS, NUMBER_MAX, make_seq(NUMBER_MAX, 31))
+    assert got == (5, 32, 524_287, SEQ_MAX), f"got {got}"
+
+
+@pytest.mark.parametrize(
+    ("number", "attempt", "what"),
+    [
+        (0, 0, "number 0"),
+        (NUMBER_MAX + 1, 0, "number"),
+        (-1, 0, "number"),
+        (1, 32, "attempt 32"),
+        (1, -1, "attempt -1"),
+    ],
+)
+def test_make_seq_refuses_numbers_and_attempts_outside_their_fields(
+    number: int, attempt: int, what: str
+) -> None:
+    with pytest.raises(ValueError, match=what):
+        make_seq(number, attempt)
+
+
+def test_every_attempt_at_a_command_is_a_different_frame() -> None:
+    frames = [encode_command(StopCommand(), make_seq(77, a), KEY, ADDR) for a in range(16)]
+    assert len(set(frames)) == 16 and len({f[-4:] for f in frames}) == 16
+    assert {len(f) for f in frames} == {8}, "seq stays 3 bytes: sizes as in version 1"
+    got = [decode_command(f, KEY, ADDR) for f in frames]
+    assert got == [(make_seq(77, a), StopCommand()) for a in range(16)], f"got {got}"
+
+
+def test_history_reports_the_window_before_the_replys_number() -> None:
+    # Reply to number 20: 19 executed, 18 not, 17 executed; 16 and below outside the window.
+    history = History(executed=0b101, known=3)
+    got = [history.executed_number(20, n) for n in (21, 20, 19, 18, 17, 16, 12)]
+    assert got == [None, None, True, False, True, None, None], f"got {got}"
+    assert history.last_executed(20) == 19
+    assert History(0b100, 3).last_executed(20) == 17
+    assert History(0, 8).last_executed(20) is None and History().last_executed(20) is None
+
+
+@pytest.mark.parametrize(
+    ("executed", "known", "what"), [(0, 9, "known 9"), (0b10, 1, "beyond"), (0x100, 8, "beyond")]
+)
+def test_history_refuses_bits_beyond_known(executed: int, known: int, what: str) -> None:
+    with pytest.raises(ValueError, match=what):
+        History(executed, known)
+
+
+def test_reply_carries_the_last_executed_command_number() -> None:
+    status = Status(1.0, 90.0, 1, 0, 12.0)
+    ack = decode_reply(
+        encode_reply(make_seq(30, 3), True, None, status, KEY, ADDR, History(0, 8)), KEY, ADDR
+    )
+    assert (ack.number, ack.attempt, ack.last_executed) == (30, 3, 30), f"got {ack}"
+    nak = decode_reply(
+        encode_reply(make_seq(30, 0), False, NakReason.BUSY, status, KEY, ADDR, History(0b100, 5)),
+        KEY,
+        ADDR,
+    )
+    assert nak.last_executed == 27, f"want 27 (bit 2 of a reply to 30), got {nak.last_executed}"
+
+
+@pytest.mark.parametrize(
+    ("executed", "known", "what"),
+    [(0, 9, "known 9"), (0x03, 1, "beyond known 1"), (1, 0, "beyond")],
+)
+def test_reply_history_with_bits_beyond_known_is_a_frame_error(
+    executed: int, known: int, what: str
+) -> None:
+    body = bytes.fromhex("000000000000000000") + bytes([executed, known])
+    with pytest.raises(FrameError, match=what):
+        decode_reply(_forge(0xA0, SEQ, body), KEY, ADDR)
+
+
+def test_broadcast_surface_round_trips_in_its_own_domain() -> None:
+    frame = encode_command(SurfaceCommand(), SEQ, KEY, BROADCAST)
+    body = frame[:-4]
+    want_tag = hmac.new(KEY, b"\x01\x00" + body, hashlib.sha256).digest()[:4]
+    assert frame[-4:] == want_tag, f"want tag {want_tag.hex()}, got {frame[-4:].hex()}"
+    assert decode_command(frame, KEY, BROADCAST) == (SEQ, SurfaceCommand())
+    for address in range(256):
+        with pytest.raises(AuthError):
+            decode_command(frame, KEY, address)
+            pytest.fail(f"broadcast frame accepted as a unicast to {address}")
+    unicast = encode_command(SurfaceCommand(), SEQ, KEY, 1)
+    with pytest.raises(AuthError):
+        decode_command(unicast, KEY, BROADCAST)
+
+
+def test_only_surface_may_be_broadcast() -> None:
+    with pytest.raises(ValueError, match="only SURFACE"):
+        encode_command(StopCommand(), SEQ, KEY, BROADCAST)
+    # Authentic in the broadcast domain (a key holder), yet not SURFACE: silent, not a NAK.
+    for header, args in ((0x83, b""), (0x80 | 31, b""), (0x85, b"\x05\xdc")):
+        with pytest.raises(FrameError, match="only SURFACE") as info:
+            decode_command(_forge(header, SEQ, args, BROADCAST), KEY, BROADCAST)
+        assert not isinstance(info.value, UndecodableCommandError)
+
+
+def test_replies_are_never_broadcast() -> None:
+    status = Status(1.0, 90.0, 1, 0, 12.0)
+    with pytest.raises(ValueError, match="robot address"):
+        encode_reply(SEQ, True, None, status, KEY, BROADCAST)
+    with pytest.raises(ValueError, match="robot address"):
+        decode_reply(encode_reply(SEQ, True, None, status, KEY, 1), KEY, BROADCAST)
+
+
+@given(st.binary(max_size=30))
+def test_broadcast_and_unicast_domains_meet_only_on_a_zero_first_byte(message: bytes) -> None:
+    """The broadcast MAC input of m is the unicast-to-1 input of 0x00 + m; no version 2 frame
+    starts with 0x00 (its header is >= 0x80), so no frame is valid in both domains."""
+    assert compute_tag(KEY, BROADCAST, message) == compute_tag(KEY, 1, b"\x00" + message)
 
 
 # ---- validate() ------------------------------------------------------------------------------
@@ -504,7 +654,7 @@ def test_validate(cmd: Command, want: NakReason | None) -> None:
 
 def test_a_throttle_exactly_at_the_cap_is_still_accepted_after_the_link() -> None:
     cmd = MotorsCommand.of({5: 0.8, 6: -0.8})
-    _, got = decode_command(encode_command(cmd, 1, KEY, ADDR), KEY, ADDR)
+    _, got = decode_command(encode_command(cmd, SEQ, KEY, ADDR), KEY, ADDR)
     assert validate(got, LIMITS) is None, f"want accepted, got {validate(got, LIMITS)!r} for {got}"
 
 
@@ -523,7 +673,7 @@ def test_a_throttle_exactly_at_the_cap_is_still_accepted_after_the_link() -> Non
 )
 def test_what_validates_before_the_link_validates_after(cmd: Command) -> None:
     assert validate(cmd, LIMITS) is None
-    _, got = decode_command(encode_command(cmd, 1, KEY, ADDR), KEY, ADDR)
+    _, got = decode_command(encode_command(cmd, SEQ, KEY, ADDR), KEY, ADDR)
     assert validate(got, LIMITS) is None, f"sent {cmd}, got {got}: {validate(got, LIMITS)!r}"
 
 

@@ -12,8 +12,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hw_sim.scenario import (
+    MAX_RETRIES,
     Scenario,
     ScenarioError,
+    TimedCommand,
     TimedFault,
     TimedHeat,
     TimedLeak,
@@ -24,7 +26,25 @@ from hw_sim.scenario import (
     shipped_scenarios,
 )
 from zodiaq_fw.errors import ConfigError
-from zodiaq_fw.link.commands import ClearCommand, DepthCommand, MotorsCommand
+from zodiaq_fw.link.commands import (
+    AccelCommand,
+    CameraAction,
+    CameraCommand,
+    ClearCommand,
+    Command,
+    DepthCommand,
+    HeadingCommand,
+    HoldCommand,
+    MissionAbortCommand,
+    MissionId,
+    MissionStartCommand,
+    MotorsCommand,
+    RotateCommand,
+    StatusCommand,
+    StopCommand,
+    SurfaceCommand,
+    ZeroDepthCommand,
+)
 
 SOURCE = "s.yaml"
 
@@ -228,7 +248,11 @@ BAD = [
     ("seed-negative", scenario(seed=-1), "seed: expected a whole number 0..4294967295, got -1"),
     ("duration-absurd", scenario(duration_s=1e300), "duration_s: must be <= 86400"),
     ("plant-scalar", scenario(plant=5), "plant: expected a mapping, got 5"),
-    ("retries", scenario(link={"retries": 10**6}), "link.retries: expected a whole number 0..100"),
+    (
+        "retries",
+        scenario(link={"retries": 10**6}),
+        f"link.retries: expected a whole number 0..{MAX_RETRIES}",
+    ),
     (
         "long-value",
         command(cmd="x" * 500),
@@ -257,9 +281,90 @@ def test_a_command_beyond_the_limits_may_be_sent_on_purpose() -> None:
     assert scn.commands[1].command == MotorsCommand.of({6: 0.95})
 
 
-def test_a_command_the_frame_cannot_carry_is_refused_even_beyond_limits() -> None:
-    got = error_of(command(cmd="depth", depth_m=70.0, beyond_limits=True))
-    assert got.startswith(f"{SOURCE}: commands[0]: cannot be sent in a command frame: "), got
+@pytest.mark.parametrize(
+    ("fields", "want"),
+    [
+        ({"cmd": "depth", "depth_m": 70.0}, "depth_m: cannot be sent in a command frame: 70 m "),
+        ({"cmd": "motors", "throttles": {6: 1.5}}, "throttles.6: cannot be sent in a command fr"),
+        ({"cmd": "accel", "x_mps2": 0, "y_mps2": 0.01, "duration_s": 7000}, "duration_s: cannot"),
+    ],
+    ids=["depth", "throttle", "duration"],
+)
+def test_a_command_the_frame_cannot_carry_is_refused_even_beyond_limits(
+    fields: dict[str, Any], want: str
+) -> None:
+    got = error_of(command(**fields, beyond_limits=True))
+    assert got.startswith(f"{SOURCE}: commands[0].{want}"), f"want ...{want}, got {got!r}"
+
+
+# Every command form, in the names of the console as well (registry.py), "-" = "_".
+FORMS = [
+    ({"cmd": "hold"}, HoldCommand()),
+    ({"cmd": "stop"}, StopCommand()),
+    ({"cmd": "surface"}, SurfaceCommand()),
+    ({"cmd": "status"}, StatusCommand()),
+    ({"cmd": "clear"}, ClearCommand()),
+    ({"cmd": "depth", "depth_m": 1.3}, DepthCommand(1.3)),
+    ({"cmd": "heading", "heading_deg": 45}, HeadingCommand(45.0)),
+    ({"cmd": "rotate", "delta_deg": 90}, RotateCommand(90.0)),
+    ({"cmd": "accel", "x_mps2": 0.006, "y_mps2": 0}, AccelCommand(0.006, 0.0)),
+    (
+        {"cmd": "accel", "x_mps2": 0.006, "y_mps2": 0, "duration_s": 40},
+        AccelCommand(0.006, 0.0, 40.0),
+    ),
+    ({"cmd": "motors", "throttles": {6: -0.5, 10: 0.5}}, MotorsCommand.of({6: -0.5, 10: 0.5})),
+    ({"cmd": "mission", "mission": "square"}, MissionStartCommand(MissionId.SQUARE)),
+    ({"cmd": "mission", "mission": "descend-scan"}, MissionStartCommand(MissionId.DESCEND_SCAN)),
+    ({"cmd": "mission_abort"}, MissionAbortCommand()),
+    ({"cmd": "mission-abort"}, MissionAbortCommand()),
+    ({"cmd": "zero_depth"}, ZeroDepthCommand()),
+    ({"cmd": "zero-depth"}, ZeroDepthCommand()),
+    ({"cmd": "Zero_Depth"}, ZeroDepthCommand()),
+    ({"cmd": "camera", "action": "still"}, CameraCommand(CameraAction.STILL)),
+    ({"cmd": "camera", "action": "start"}, CameraCommand(CameraAction.START)),
+]
+
+
+@pytest.mark.parametrize(("fields", "want"), FORMS, ids=[str(f) for f, _ in FORMS])
+def test_every_command_form_loads(fields: dict[str, Any], want: Command) -> None:
+    got = parse_scenario(command(**fields, settle_s=5), SOURCE).commands[0]
+    assert got == TimedCommand(0.0, want, 5.0), f"want {want}, got {got}"
+
+
+def test_emergency_is_a_broadcast_surface() -> None:
+    got = parse_scenario(command(cmd="emergency"), SOURCE).commands[0]
+    assert got == TimedCommand(0.0, SurfaceCommand(), broadcast=True), f"got {got}"
+
+
+COMMAND_BAD = [
+    ({"cmd": "depth"}, "commands[0].depth_m: missing key"),
+    ({"cmd": "depth", "depth_m": 1, "heading_deg": 3}, "commands[0].heading_deg: unknown key; "),
+    (
+        {"cmd": "camera", "action": "zoom"},
+        "commands[0].action: unknown action 'zoom'; allowed: start, stop, still",
+    ),
+    ({"cmd": "camera", "action": 1}, "commands[0].action: unknown action 1"),
+    ({"cmd": "mission", "mission": "spiral"}, "commands[0].mission: unknown mission 'spiral'"),
+    ({"cmd": "depth", "depth_m": "1"}, "commands[0].depth_m: expected a number, got '1'"),
+    ({"cmd": "depth", "depth_m": True}, "commands[0].depth_m: expected a number, got True"),
+    ({"cmd": "depth", "depth_m": 10**400}, "commands[0].depth_m: expected a number"),
+    ({"cmd": "motors", "throttles": {}}, "commands[0].throttles: expected motor: throttle pairs"),
+    ({"cmd": "motors", "throttles": {13: 0.1}}, "commands[0].throttles.13: motor must be 1..12"),
+    ({"cmd": "motors", "throttles": {"6": 0.1}}, "commands[0].throttles.6: motor must be 1..12"),
+    ({"cmd": "motors", "throttles": {6: None}}, "commands[0].throttles.6: expected a number"),
+    ({"cmd": "emergency", "depth_m": 1}, "commands[0].depth_m: unknown key; allowed: at_s, bey"),
+]
+
+
+@pytest.mark.parametrize(("fields", "want"), COMMAND_BAD, ids=[w for _, w in COMMAND_BAD])
+def test_bad_command_names_the_key(fields: dict[str, Any], want: str) -> None:
+    got = error_of(command(**fields))
+    assert got.startswith(f"{SOURCE}: {want}"), f"want {SOURCE}: {want}..., got {got!r}"
+
+
+def test_a_command_without_at_s() -> None:
+    got = error_of(scenario(commands=[{"cmd": "hold"}]))
+    assert got == f"{SOURCE}: commands[0].at_s: missing key", got
 
 
 def test_limits_follow_the_scenario_config() -> None:

@@ -1,4 +1,5 @@
-"""Surface console, pure parts: operator syntax, the one-line report, and command-line errors."""
+"""Surface console, pure parts: operator syntax (link/registry.py), the status line, and
+command-line errors."""
 
 from __future__ import annotations
 
@@ -21,22 +22,20 @@ from zodiaq_fw.link.commands import (
     MissionId,
     MissionStartCommand,
     MotorsCommand,
-    NakReason,
     RotateCommand,
     StatusCommand,
     StopCommand,
     SurfaceCommand,
     ZeroDepthCommand,
 )
-from zodiaq_fw.tools.surface import (
+from zodiaq_fw.link.registry import (
     SYNTAX,
-    Exchange,
-    default_seq_path,
     describe_command,
-    format_exchange,
     parse_command_line,
-    surface_main,
+    parse_line,
 )
+from zodiaq_fw.tools.surface import default_seq_path, surface_main
+from zodiaq_fw.tools.surface_client import format_status
 
 LIMITS = CommandLimits(max_depth_m=10.0, cap=0.8, max_accel_mps2=0.5)
 CRAWL = MotorsCommand.of({6: -0.5, 8: -0.5, 10: 0.5, 12: 0.5})
@@ -47,7 +46,9 @@ GOOD = [
     ("stop", StopCommand()),
     ("surface", SurfaceCommand()),
     ("zero-depth", ZeroDepthCommand()),
+    ("zero_depth", ZeroDepthCommand()),
     ("clear", ClearCommand()),
+    ("emergency", SurfaceCommand()),
     ("depth 1.5", DepthCommand(1.5)),
     ("depth 0", DepthCommand(0.0)),
     ("  DEPTH   2e0 ", DepthCommand(2.0)),
@@ -58,14 +59,20 @@ GOOD = [
     ("rotate .5", RotateCommand(0.5)),
     ("accel 0.1 -0.2", AccelCommand(0.1, -0.2)),
     ("accel 0.1 -0.2 5", AccelCommand(0.1, -0.2, 5.0)),
+    ("accel 0.1 -0.2 m/s^2 for 5 s", AccelCommand(0.1, -0.2, 5.0)),  # describe_command's form
     ("motors 6=-0.5 8=-0.5 10=0.5 12=0.5", CRAWL),
     ("motors 12=0.5 10=0.5 8=-0.5 6=-0.5", CRAWL),
     ("motors 1=0", MotorsCommand((0.0,) * 12)),
+    ("motors all=0", MotorsCommand((0.0,) * 12)),
+    ("motors all=0.2 6=-0.5", MotorsCommand.of({m: 0.2 for m in range(1, 13)} | {6: -0.5})),
     ("mission start square", MissionStartCommand(MissionId.SQUARE)),
     ("mission start straight", MissionStartCommand(MissionId.STRAIGHT)),
     ("mission start crawl", MissionStartCommand(MissionId.CRAWL)),
     ("Mission Start DESCEND_SCAN", MissionStartCommand(MissionId.DESCEND_SCAN)),
+    ("mission descend-scan", MissionStartCommand(MissionId.DESCEND_SCAN)),
     ("mission abort", MissionAbortCommand()),
+    ("mission-abort", MissionAbortCommand()),
+    ("mission_abort", MissionAbortCommand()),
     ("camera start", CameraCommand(CameraAction.START)),
     ("camera stop", CameraCommand(CameraAction.STOP)),
     ("camera still", CameraCommand(CameraAction.STILL)),
@@ -76,74 +83,79 @@ GOOD = [
 def test_every_command_form_parses(text: str, want: Command) -> None:
     got = parse_command_line(text)
     assert got == want, f"{text!r}: want {want!r}, got {got!r}"
-    # Within the limits too, and every parsed command fits a frame.
+    # Within the limits too, and every parsed command's arguments fit a frame (else ValueError).
     assert parse_command_line(text, LIMITS) == want
-    assert frames.encode_command(got, 1, bytes(32), 1)
+    got.encode_args()
 
 
-def test_every_command_word_of_the_help_is_covered() -> None:
-    words = {text.split()[0].lower() for text, _ in GOOD}
-    assert words == set(SYNTAX), f"want tests for {set(SYNTAX) - words}"
+def test_every_command_of_the_help_is_covered() -> None:
+    names = {parse_line(text)[0].name for text, _ in GOOD}
+    assert names == set(SYNTAX), f"want tests for {set(SYNTAX) - names}"
 
 
 BAD = [
-    ("", "empty command"),
-    ("   ", "empty command"),
-    ("dive 3", "unknown command 'dive'"),
-    ("status now", "status: want 0 arguments, got 1"),
-    ("hold 1", "hold: want 0 arguments"),
-    ("zero-depth 0", "zero-depth: want 0 arguments"),
-    ("depth", "depth: want 1 argument, got 0"),
-    ("depth 1 2", "depth: want 1 argument, got 2"),
-    ("depth deep", "depth: M 'deep' is not a number"),
-    ("depth nan", "depth: M 'nan' is not a number"),
-    ("depth inf", "depth: M 'inf' is not a number"),
-    ("depth 1e999", "depth: M '1e999' is not a finite number"),
-    ("depth 0x10", "depth: M '0x10' is not a number"),
-    ("depth 1_0", "depth: M '1_0' is not a number"),
-    ("depth -0.5", "depth: M -0.5 m outside 0..65.535 m"),
-    ("depth 70", "depth: M 70 m outside 0..65.535 m"),
-    ("heading", "heading: want 1 argument"),
-    ("heading NaN", "heading: DEG 'nan' is not a number"),
-    ("rotate", "rotate: want 1 argument"),
-    ("rotate 4000", "rotate: DEG 4000 deg outside -3276.7..3276.7 deg"),
-    ("accel 0.1", "accel: want 2 to 3 arguments, got 1"),
-    ("accel 0.1 0 5 6", "accel: want 2 to 3 arguments, got 4"),
-    ("accel x 0", "accel: X 'x' is not a number"),
-    ("accel 0 4", "accel: Y 4 m/s^2 outside -3.2767..3.2767 m/s^2"),
-    ("accel 0.1 0 0", "accel: SECONDS 0 must be above 0"),
-    ("accel 0.1 0 -1", "accel: SECONDS -1 must be above 0"),
-    ("accel 0.1 0 inf", "accel: SECONDS 'inf' is not a number"),
-    ("accel 0.1 0 7000", "accel: SECONDS 7000 s outside 0..6553.5 s"),
-    ("motors", "motors: want at least one N=T"),
-    ("motors 6", "motors: '6' is not N=T"),
-    ("motors six=0.5", "motors: 'six=0.5' is not N=T"),
-    ("motors 0=0.5", "motors: motor 0 not in 1..12"),
-    ("motors 13=0.5", "motors: motor 13 not in 1..12"),
-    ("motors 6=0.5 6=0.4", "motors: motor 6 given twice"),
-    ("motors 6=", "motors: M6 throttle '' is not a number"),
-    ("motors 6=nan", "motors: M6 throttle 'nan' is not a number"),
-    ("motors 6=1.5", "motors: M6 throttle 1.5 outside -1..1"),
-    ("mission", "mission: want 'start NAME' or 'abort'"),
-    ("mission go", "mission: want 'start NAME' or 'abort'"),
-    ("mission start", "mission: want 2 arguments, got 1"),
-    ("mission start spiral", "mission: unknown mission 'spiral'"),
-    ("mission abort now", "mission: want 1 argument, got 2"),
-    ("camera", "camera: want 1 argument, got 0"),
-    ("camera zoom", "camera: unknown camera action 'zoom'"),
+    # (line, start of the message, the command whose syntax ends it; None: the command list)
+    ("", "empty command", None),
+    ("   ", "empty command", None),
+    ("dive 3", "unknown command 'dive'", None),
+    ("status now", "status: want 0 arguments, got 1", "status"),
+    ("hold 1", "hold: want 0 arguments", "hold"),
+    ("zero-depth 0", "zero-depth: want 0 arguments", "zero-depth"),
+    ("zero_depth 0", "zero-depth: want 0 arguments", "zero-depth"),
+    ("emergency now", "emergency: want 0 arguments", "emergency"),
+    ("depth", "depth: want 1 argument, got 0", "depth"),
+    ("depth 1 2", "depth: want 1 argument, got 2", "depth"),
+    ("depth m", "depth: M 'm' is not a number", "depth"),
+    ("depth deep", "depth: M 'deep' is not a number", "depth"),
+    ("depth nan", "depth: M 'nan' is not a number", "depth"),
+    ("depth inf", "depth: M 'inf' is not a number", "depth"),
+    ("depth 1e999", "depth: M '1e999' is not a finite number", "depth"),
+    ("depth 0x10", "depth: M '0x10' is not a number", "depth"),
+    ("depth 1_0", "depth: M '1_0' is not a number", "depth"),
+    ("depth -0.5", "depth: M -0.5 m outside 0..65.535 m", "depth"),
+    ("depth 70", "depth: M 70 m outside 0..65.535 m", "depth"),
+    ("heading", "heading: want 1 argument", "heading"),
+    ("heading NaN", "heading: DEG 'nan' is not a number", "heading"),
+    ("rotate", "rotate: want 1 argument", "rotate"),
+    ("rotate 4000", "rotate: DEG 4000 deg outside -3276.8..3276.7 deg", "rotate"),
+    ("accel 0.1", "accel: want 2 to 3 arguments, got 1", "accel"),
+    ("accel 0.1 0 5 6", "accel: want 2 to 3 arguments, got 4", "accel"),
+    ("accel x 0", "accel: X 'x' is not a number", "accel"),
+    ("accel 0 4", "accel: Y 4 m/s^2 outside -3.2768..3.2767 m/s^2", "accel"),
+    ("accel 0.1 0 0", "accel: SECONDS 0 must be above 0", "accel"),
+    ("accel 0.1 0 -1", "accel: SECONDS -1 must be above 0", "accel"),
+    ("accel 0.1 0 inf", "accel: SECONDS 'inf' is not a number", "accel"),
+    ("accel 0.1 0 7000", "accel: SECONDS 7000 s outside 0..6553.5 s", "accel"),
+    ("motors", "motors: want at least one N=T", "motors"),
+    ("motors 6", "motors: '6' is not N=T", "motors"),
+    ("motors six=0.5", "motors: 'six=0.5' is not N=T", "motors"),
+    ("motors 0=0.5", "motors: motor 0 not in 1..12", "motors"),
+    ("motors 13=0.5", "motors: motor 13 not in 1..12", "motors"),
+    ("motors 6=0.5 6=0.4", "motors: motor 6 given twice", "motors"),
+    ("motors 6=", "motors: M6 throttle '' is not a number", "motors"),
+    ("motors 6=nan", "motors: M6 throttle 'nan' is not a number", "motors"),
+    ("motors 6=1.5", "motors: M6 throttle 1.5 outside -1..1", "motors"),
+    ("motors all=0 all=0.1", "motors: motor all given twice", "motors"),
+    ("motors all=-2", "motors: all throttle -2 outside -1..1", "motors"),
+    ("mission", "mission: want 1 argument, got 0", "mission"),
+    ("mission go", "mission: unknown mission 'go'; allowed: square, straight, crawl", "mission"),
+    ("mission start", "mission start: want 1 argument, got 0", "mission"),
+    ("mission start spiral", "mission start: unknown mission 'spiral'", "mission"),
+    ("mission abort now", "mission abort: want 0 arguments, got 1", "mission-abort"),
+    ("camera", "camera: want 1 argument, got 0", "camera"),
+    ("camera zoom", "camera: unknown action 'zoom'; allowed: start, stop, still", "camera"),
 ]
 
 
-@pytest.mark.parametrize(("text", "want"), BAD, ids=[t or "<empty>" for t, _ in BAD])
-def test_bad_lines_raise_one_clear_line(text: str, want: str) -> None:
+@pytest.mark.parametrize(("text", "want", "syntax"), BAD, ids=[t or "<empty>" for t, *_ in BAD])
+def test_bad_lines_raise_one_clear_line(text: str, want: str, syntax: str | None) -> None:
     with pytest.raises(ValueError) as info:
         parse_command_line(text)
     message = str(info.value)
     assert message.startswith(want), f"{text!r}: want {want!r}..., got {message!r}"
     assert "\n" not in message, f"want one line, got {message!r}"
-    word = text.split()[0].lower() if text.split() else ""
-    if word in SYNTAX:
-        assert message.endswith(f"; syntax: {SYNTAX[word]}"), f"want the syntax, got {message!r}"
+    if syntax is not None:
+        assert message.endswith(f"; syntax: {SYNTAX[syntax]}"), f"want the syntax, got {message!r}"
     else:
         assert "commands: status, hold, depth" in message, f"want the command list: {message!r}"
 
@@ -194,46 +206,28 @@ def test_describe_command(cmd: Command, want: str) -> None:
     assert describe_command(cmd) == want, f"want {want!r}, got {describe_command(cmd)!r}"
 
 
-STATUS = frames.Status(depth_m=1.02, heading_deg=90.0, mode=1, failsafes=0, supply_v=12.1)
+def test_describe_command_parses_back() -> None:
+    for text, cmd in GOOD:
+        assert parse_command_line(describe_command(cmd)) == cmd, (
+            f"{text!r}: {describe_command(cmd)!r}"
+        )
 
 
-def test_format_exchange_ack() -> None:
-    ex = Exchange(DepthCommand(1.5), 42, frames.Reply(42, True, None, STATUS), 1, 14.2, 2.4)
-    want = (
-        "seq 42 depth 1.5 m -> ACK | depth 1.02 m heading 90.0 deg mode HOLD failsafes none "
-        "supply 12.1 V | range 14.2 m | 1 attempt, 2.4 s"
-    )
-    assert format_exchange(ex) == want, f"got {format_exchange(ex)!r}"
-
-
-def test_format_exchange_nak_unknown_values_and_failsafes() -> None:
+def test_status_line_unknown_values_and_failsafes() -> None:
     status = frames.Status(depth_m=None, heading_deg=None, mode=9, failsafes=0x8005, supply_v=None)
-    reply = frames.Reply(7, False, NakReason.NOT_AT_SURFACE, status)
-    ex = Exchange(ZeroDepthCommand(), 7, reply, 3, None, 12.04)
-    want = (
-        "seq 7 zero-depth -> NAK NOT_AT_SURFACE | depth unknown heading unknown mode 9 "
-        "failsafes leak,max_depth,0x8000 supply unknown | range unknown | 3 attempts, 12.0 s"
-    )
-    got = format_exchange(ex)
-    assert got == want, f"want {want!r}, got {got!r}"
+    want = "depth unknown heading unknown mode 9 failsafes leak,max_depth,0x8000 supply unknown"
+    assert format_status(status) == want, f"want {want!r}, got {format_status(status)!r}"
 
 
 @pytest.mark.parametrize(
     ("mode", "name"),
     [(0, "IDLE"), (1, "HOLD"), (2, "SURFACE"), (3, "DIRECT"), (4, "MISSION"), (5, "BLIND")],
 )
-def test_format_exchange_mode_names(mode: int, name: str) -> None:
+def test_status_line_mode_names(mode: int, name: str) -> None:
     # 359.99 deg shows as 0.0 deg, as a compass would, not as 360.0.
     status = frames.Status(depth_m=0.0, heading_deg=359.99, mode=mode, failsafes=0, supply_v=11.0)
-    ex = Exchange(StatusCommand(), 1, frames.Reply(1, True, None, status), 1, 3.0, 1.0)
     want = f"depth 0.00 m heading 0.0 deg mode {name} failsafes none supply 11.0 V"
-    assert want in format_exchange(ex), f"want {want!r} in {format_exchange(ex)!r}"
-
-
-def test_format_exchange_no_reply() -> None:
-    ex = Exchange(StopCommand(), 3, None, 4, 20.0, 17.64)
-    want = "seq 3 stop -> no reply | range 20.0 m | 4 attempts, 17.6 s"
-    assert format_exchange(ex) == want, f"got {format_exchange(ex)!r}"
+    assert format_status(status) == want, f"want {want!r}, got {format_status(status)!r}"
 
 
 # --- command-line errors: one line on stderr, exit 2, nothing opened -----------------------------
@@ -321,9 +315,10 @@ def test_malformed_one_shot_command(
 @pytest.mark.parametrize(
     ("extra", "want"),
     [
-        (["--retries", "-1"], "--retries -1: want 0 or more"),
-        (["--timeout", "0"], "--timeout 0: want a positive number of seconds"),
-        (["--timeout", "nan"], "--timeout nan: want a positive number of seconds"),
+        (["--retries", "-1"], "--retries -1: want 0..15"),
+        (["--retries", "16"], "--retries 16: want 0..15"),
+        (["--range", "0"], "--range 0: want a positive number of metres"),
+        (["--range", "nan"], "--range nan: want a positive number of metres"),
         (["--retries", "x"], "argument --retries: invalid int value: 'x' (see --help)"),
     ],
 )

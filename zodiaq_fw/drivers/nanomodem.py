@@ -386,7 +386,10 @@ class Nanomodem:
 
     async def _await(self, waiter: _Waiter, timeout_s: float, what: str) -> Reply:
         try:
-            return await asyncio.wait_for(waiter.future, timeout_s)
+            # asyncio.timeout, not wait_for: in 3.11 wait_for loses a cancellation that arrives
+            # as the answer does, and a cancelled client would carry on.
+            async with asyncio.timeout(timeout_s):
+                return await waiter.future
         except TimeoutError:
             raise LinkError(
                 f"Nanomodem on {self._name}: no {what} to {_show(waiter.command)} "

@@ -25,9 +25,12 @@ Values travel as big-endian scaled integers:
 ROTATE uses 0.1 deg, not 0.01 deg: an int16 of 0.01 deg spans only +-327.67 deg, short of the
 +-720 deg a rotation may ask for (the heading sensor resolves 1/16 deg anyway).
 
-Encoding raises ValueError for a value the field cannot hold (NaN, beyond the field). It rounds
-magnitude-limited values toward zero, so a command that passes ``validate`` before encoding still
-passes after decoding (a throttle at the cap 0.8 becomes 101/127, not 102/127 = 0.803).
+Each numeric argument is described once, as a ``Field`` (name, unit, scale, wire type, raw range,
+help); the codec packs and checks values with it, and the command registry (registry.py) derives the
+console's and the scenario loader's limits from the same objects. Encoding raises ValueError for a
+value the field cannot hold (NaN, beyond lo..hi). It rounds magnitude-limited values toward zero,
+so a command that passes ``validate`` before encoding still passes after decoding (a throttle at
+the cap 0.8 becomes 101/127, not 102/127 = 0.803).
 """
 
 from __future__ import annotations
@@ -51,9 +54,6 @@ THROTTLE_SCALE = 127  # per unit throttle (fraction of omega_max)
 
 _U8 = struct.Struct(">B")
 _U16 = struct.Struct(">H")
-_I16 = struct.Struct(">h")
-_ACCEL = struct.Struct(">hh")
-_ACCEL_TIMED = struct.Struct(">hhH")
 _MOTOR_MASK_ALL = (1 << N_MOTORS) - 1
 
 
@@ -72,6 +72,13 @@ class CommandId(IntEnum):
     ZERO_DEPTH = 12
     CAMERA = 13
     CLEAR = 14
+
+
+# Commands that jump the console's queue and preempt a command being retried (link/delivery.py);
+# each of their attempts goes into the water twice (tools/surface_client.py).
+URGENT_IDS = frozenset(
+    {CommandId.STOP, CommandId.SURFACE, CommandId.HOLD, CommandId.CLEAR, CommandId.MISSION_ABORT}
+)
 
 
 class NakReason(IntEnum):
@@ -111,6 +118,131 @@ _CAMERA_ACTIONS = frozenset(CameraAction)
 
 
 @dataclass(frozen=True)
+class Field:
+    """One numeric argument as a frame carries it: a big-endian integer raw, value = raw / scale."""
+
+    name: str  # the command's attribute and the scenario key, unit in the name (depth_m)
+    unit: str  # as the operator reads it: "m", "deg", "m/s^2", "s"; "" for a fraction
+    scale: int  # raw units per unit
+    code: str  # struct code of the raw integer: "H" uint16, "h" int16, "b" int8
+    raw_lo: int
+    raw_hi: int
+    help: str
+    wraps: bool = False  # any finite value travels, modulo (raw_hi + 1) / scale (a heading)
+
+    def __post_init__(self) -> None:
+        bits = 8 * struct.calcsize(self.code)
+        lo, hi = (
+            (-(1 << bits - 1), (1 << bits - 1) - 1) if self.code.islower() else (0, 2**bits - 1)
+        )
+        if not lo <= self.raw_lo <= self.raw_hi <= hi:
+            raise ValueError(
+                f"Field {self.name}: {self.raw_lo}..{self.raw_hi} beyond {self.code!r}"
+            )
+        # Rounding toward zero stays inside lo..hi only when 0 is inside.
+        if not (self.wraps or self.raw_lo <= 0 <= self.raw_hi):
+            raise ValueError(f"Field {self.name}: {self.raw_lo}..{self.raw_hi} excludes 0")
+
+    @property
+    def packer(self) -> struct.Struct:
+        return struct.Struct(">" + self.code)
+
+    @property
+    def lo(self) -> float:
+        """Smallest value the field holds, in unit (no limit if it wraps)."""
+        return self.raw_lo / self.scale
+
+    @property
+    def hi(self) -> float:
+        """Largest value the field holds, in unit (the wrap point less one raw step if it wraps)."""
+        return self.raw_hi / self.scale
+
+    def with_unit(self, value: float) -> str:
+        """value as the operator reads it, e.g. "1.5 m"."""
+        return f"{value:g} {self.unit}" if self.unit else f"{value:g}"
+
+    def problem(self, value: float) -> str | None:
+        """Why the field cannot hold value, e.g. "70 m outside 0..65.535 m"; None if it can."""
+        if not math.isfinite(value):
+            return f"{value!r} is not a finite number"
+        if self.wraps or self.lo <= value <= self.hi:
+            return None
+        return f"{self.with_unit(value)} outside {self.lo:g}..{self.with_unit(self.hi)}"
+
+    def to_raw(self, value: float, what: str) -> int:
+        """The raw integer for value; ValueError naming `what` if the field cannot hold it.
+
+        Nearest for a wrapping field (it has no limit to protect: 359.996 deg wraps to 0), else
+        the raw r of largest magnitude with |r / scale| <= |value| (r / scale is the decoder).
+        """
+        if (problem := self.problem(value)) is not None:
+            raise ValueError(f"{what}: {problem} (the frame field)")
+        if self.wraps:
+            period = self.raw_hi + 1
+            return round((value % (period / self.scale)) * self.scale) % period
+        mag = abs(value)
+        raw = math.floor(mag * self.scale)
+        # mag * scale may round either way in floating point (0.9 * 10 = 8.999...): fix up by one
+        # so the decoder's raw / scale is exactly the largest grid value not above mag.
+        if (raw + 1) / self.scale <= mag:
+            raw += 1
+        elif raw / self.scale > mag:
+            raw -= 1
+        return -raw if value < 0 else raw
+
+    def from_raw(self, raw: int, what: str) -> float:
+        """The value of a received raw integer; FrameError if it is outside raw_lo..raw_hi."""
+        if not self.raw_lo <= raw <= self.raw_hi:
+            raise FrameError(
+                f"{what} args: {self.name} raw {raw} outside {self.raw_lo}..{self.raw_hi}"
+            )
+        return raw / self.scale
+
+
+@dataclass(frozen=True)
+class Choice:
+    """One enumerated argument, a uint8 of enum on the wire; words are the members' names."""
+
+    name: str  # the command's attribute and the scenario key
+    enum: type[IntEnum]
+    help: str
+
+    @property
+    def words(self) -> tuple[str, ...]:
+        return tuple(member.name.lower() for member in self.enum)
+
+
+DEPTH_M = Field("depth_m", "m", DEPTH_SCALE, "H", 0, 0xFFFF, "positive down")
+HEADING_DEG = Field(
+    "heading_deg",
+    "deg",
+    HEADING_SCALE,
+    "H",
+    0,
+    360 * HEADING_SCALE - 1,
+    "compass, clockwise from north",
+    wraps=True,
+)
+DELTA_DEG = Field("delta_deg", "deg", ROTATE_SCALE, "h", -0x8000, 0x7FFF, "positive clockwise")
+X_MPS2 = Field("x_mps2", "m/s^2", ACCEL_SCALE, "h", -0x8000, 0x7FFF, "mission frame x")
+Y_MPS2 = Field(
+    "y_mps2", "m/s^2", ACCEL_SCALE, "h", -0x8000, 0x7FFF, "mission frame y, 90 deg left of x"
+)
+DURATION_S = Field("duration_s", "s", DURATION_SCALE, "H", 0, 0xFFFF, "until changed if omitted")
+THROTTLES = Field(
+    "throttles",
+    "",
+    THROTTLE_SCALE,
+    "b",
+    -THROTTLE_SCALE,
+    THROTTLE_SCALE,
+    "fraction of full speed, positive = right-handed about the face normal",
+)
+MISSION = Choice("mission", MissionId, "a built-in mission")
+CAMERA_ACTION = Choice("action", CameraAction, "start/stop recording, still: one picture")
+
+
+@dataclass(frozen=True)
 class CommandLimits:
     """What the robot accepts; validate() answers OUT_OF_RANGE beyond these."""
 
@@ -127,26 +259,6 @@ class CommandLimits:
                 raise ValueError(f"CommandLimits.{name}: {value!r} must be a positive number")
         if self.cap > 1.0:
             raise ValueError(f"CommandLimits.cap: {self.cap!r} must be at most 1.0")
-
-
-def _quantize(value: float, scale: int, lo: int, hi: int, name: str) -> int:
-    """The raw r of largest magnitude with |r / scale| <= |value| (r / scale is the decoder)."""
-    if not math.isfinite(value):
-        raise ValueError(f"{name}: {value!r} is not a finite number")
-    mag = abs(value)
-    raw = math.floor(mag * scale)
-    # mag * scale may round either way in floating point (0.9 * 10 = 8.999...): fix up by one so
-    # the decoder's raw / scale is exactly the largest grid value not above mag.
-    if (raw + 1) / scale <= mag:
-        raw += 1
-    elif raw / scale > mag:
-        raw -= 1
-    signed = -raw if value < 0 else raw
-    if not lo <= signed <= hi:
-        raise ValueError(
-            f"{name}: {value!r} outside the frame field's {lo / scale:g}..{hi / scale:g}"
-        )
-    return signed
 
 
 def _unpack(fmt: struct.Struct, args: bytes, what: str) -> tuple[int, ...]:
@@ -207,12 +319,12 @@ class DepthCommand:
     depth_m: float
 
     def encode_args(self) -> bytes:
-        return _U16.pack(_quantize(self.depth_m, DEPTH_SCALE, 0, 0xFFFF, "DEPTH depth_m"))
+        return DEPTH_M.packer.pack(DEPTH_M.to_raw(self.depth_m, "DEPTH depth_m"))
 
     @classmethod
     def decode_args(cls, args: bytes) -> DepthCommand:
-        (raw,) = _unpack(_U16, args, cls.ID.name)
-        return cls(raw / DEPTH_SCALE)
+        (raw,) = _unpack(DEPTH_M.packer, args, cls.ID.name)
+        return cls(DEPTH_M.from_raw(raw, cls.ID.name))
 
 
 @dataclass(frozen=True)
@@ -223,18 +335,12 @@ class HeadingCommand:
     heading_deg: float
 
     def encode_args(self) -> bytes:
-        if not math.isfinite(self.heading_deg):
-            raise ValueError(f"HEADING heading_deg: {self.heading_deg!r} is not a finite number")
-        # Nearest, not toward zero: a heading has no limit to protect; 359.996 wraps to 0.
-        raw = round((self.heading_deg % 360.0) * HEADING_SCALE) % (360 * HEADING_SCALE)
-        return _U16.pack(raw)
+        return HEADING_DEG.packer.pack(HEADING_DEG.to_raw(self.heading_deg, "HEADING heading_deg"))
 
     @classmethod
     def decode_args(cls, args: bytes) -> HeadingCommand:
-        (raw,) = _unpack(_U16, args, cls.ID.name)
-        if raw >= 360 * HEADING_SCALE:
-            raise FrameError(f"HEADING args: {raw} is not below {360 * HEADING_SCALE}")
-        return cls(raw / HEADING_SCALE)
+        (raw,) = _unpack(HEADING_DEG.packer, args, cls.ID.name)
+        return cls(HEADING_DEG.from_raw(raw, cls.ID.name))
 
 
 @dataclass(frozen=True)
@@ -245,13 +351,16 @@ class RotateCommand:
     delta_deg: float
 
     def encode_args(self) -> bytes:
-        raw = _quantize(self.delta_deg, ROTATE_SCALE, -0x8000, 0x7FFF, "ROTATE delta_deg")
-        return _I16.pack(raw)
+        return DELTA_DEG.packer.pack(DELTA_DEG.to_raw(self.delta_deg, "ROTATE delta_deg"))
 
     @classmethod
     def decode_args(cls, args: bytes) -> RotateCommand:
-        (raw,) = _unpack(_I16, args, cls.ID.name)
-        return cls(raw / ROTATE_SCALE)
+        (raw,) = _unpack(DELTA_DEG.packer, args, cls.ID.name)
+        return cls(DELTA_DEG.from_raw(raw, cls.ID.name))
+
+
+_ACCEL = struct.Struct(">" + X_MPS2.code + Y_MPS2.code)
+_ACCEL_TIMED = struct.Struct(_ACCEL.format + DURATION_S.code)
 
 
 @dataclass(frozen=True)
@@ -264,20 +373,20 @@ class AccelCommand:
     duration_s: float | None = None
 
     def encode_args(self) -> bytes:
-        x = _quantize(self.x_mps2, ACCEL_SCALE, -0x8000, 0x7FFF, "ACCEL x_mps2")
-        y = _quantize(self.y_mps2, ACCEL_SCALE, -0x8000, 0x7FFF, "ACCEL y_mps2")
+        x = X_MPS2.to_raw(self.x_mps2, "ACCEL x_mps2")
+        y = Y_MPS2.to_raw(self.y_mps2, "ACCEL y_mps2")
         if self.duration_s is None:
             return _ACCEL.pack(x, y)
-        t = _quantize(self.duration_s, DURATION_SCALE, 0, 0xFFFF, "ACCEL duration_s")
-        return _ACCEL_TIMED.pack(x, y, t)
+        return _ACCEL_TIMED.pack(x, y, DURATION_S.to_raw(self.duration_s, "ACCEL duration_s"))
 
     @classmethod
     def decode_args(cls, args: bytes) -> AccelCommand:
+        what = cls.ID.name
         if len(args) == _ACCEL.size:
             x, y = _ACCEL.unpack(args)
-            return cls(x / ACCEL_SCALE, y / ACCEL_SCALE)
-        x, y, t = _unpack(_ACCEL_TIMED, args, cls.ID.name)
-        return cls(x / ACCEL_SCALE, y / ACCEL_SCALE, t / DURATION_SCALE)
+            return cls(X_MPS2.from_raw(x, what), Y_MPS2.from_raw(y, what))
+        x, y, t = _unpack(_ACCEL_TIMED, args, what)
+        return cls(X_MPS2.from_raw(x, what), Y_MPS2.from_raw(y, what), DURATION_S.from_raw(t, what))
 
 
 @dataclass(frozen=True)
@@ -303,13 +412,10 @@ class MotorsCommand:
     def encode_args(self) -> bytes:
         if len(self.throttles) != N_MOTORS:
             raise ValueError(f"MOTORS: want {N_MOTORS} throttles, got {len(self.throttles)}")
-        raws = [
-            _quantize(t, THROTTLE_SCALE, -127, 127, f"MOTORS M{i + 1}")
-            for i, t in enumerate(self.throttles)
-        ]
+        raws = [THROTTLES.to_raw(t, f"MOTORS M{i + 1}") for i, t in enumerate(self.throttles)]
         mask = sum(1 << i for i, raw in enumerate(raws) if raw)
         sent = [raw for raw in raws if raw]
-        return _U16.pack(mask) + struct.pack(f">{len(sent)}b", *sent)
+        return _U16.pack(mask) + struct.pack(f">{len(sent)}{THROTTLES.code}", *sent)
 
     @classmethod
     def decode_args(cls, args: bytes) -> MotorsCommand:
@@ -324,12 +430,10 @@ class MotorsCommand:
                 f"MOTORS args: mask {mask:#06x} wants {_U16.size + len(motors)} bytes, "
                 f"got {len(args)}"
             )
-        raws = struct.unpack(f">{len(motors)}b", args[_U16.size :])
-        if -128 in raws:
-            raise FrameError("MOTORS args: throttle -128 is outside -127..127")
+        raws = struct.unpack(f">{len(motors)}{THROTTLES.code}", args[_U16.size :])
         throttles = [0.0] * N_MOTORS
         for i, raw in zip(motors, raws):
-            throttles[i] = raw / THROTTLE_SCALE
+            throttles[i] = THROTTLES.from_raw(raw, cls.ID.name)
         return cls(tuple(throttles))
 
 

@@ -1,19 +1,26 @@
-"""Binary frames of the acoustic link: one frame is one Nanomodem payload (2..64 bytes).
+"""Binary frames of the acoustic link, version 2: one frame is one Nanomodem payload (2..64 bytes).
 
 Command (surface -> robot):  [header][seq: 3][args: 0..14][tag: 4]
-Reply (robot -> surface):    [header][seq: 3][status: 9][tag: 4]   (17 bytes)
+Reply (robot -> surface):    [header][seq: 3][status: 9][history: 2][tag: 4]   (19 bytes)
 
-header = version (2 bits, 1) | kind (1 bit: 0 command, 1 reply) | code (5 bits): the command id
+header = version (2 bits, 2) | kind (1 bit: 0 command, 1 reply) | code (5 bits): the command id
 (commands.CommandId) or, in a reply, 0 for ACK or the NakReason. Folding the command id into the
-header byte is what lets ACCEL fit in 12 bytes. seq is big-endian, 1..2^24-1, strictly increasing
-per key (16.7 M commands: 78 days of back-to-back 8-byte frames); a reply echoes the command's seq.
-tag (auth.py) = HMAC-SHA256(key, robot_address || header, seq, body)[:4].
+header byte is what lets ACCEL fit in 12 bytes. A version 1 frame is malformed (FrameError).
+
+seq (big-endian, 24 bits) = number << ATTEMPT_BITS | attempt (auth.py): the command number
+1..NUMBER_MAX (524,287 commands per key) and the attempt 0..MAX_ATTEMPTS-1. Every transmission
+of a command is a new frame, same number and the next attempt, so its bytes and tag differ from
+every earlier one. A reply echoes the seq of the transmission it answers. Number 0 is never sent.
+tag (auth.py) = HMAC-SHA256(key, prefix || header, seq, body)[:4], prefix = the robot's address
+or, for the emergency broadcast (SURFACE only, robot_address = BROADCAST), 0x01 0x00.
 
 status = depth mm u16 | heading 0.01 deg u16 | mode u8 | failsafe bitmask u16 | supply 0.01 V u16,
 with 0xFFFF in depth, heading or supply meaning "unknown" (a stale sensor).
+history = executed mask u8 | known u8 (auth.History): which of the 8 command numbers before the
+reply's own the robot executed, and how many of them it has a record of.
 
 Sizes and air time (drivers/nanomodem_protocol.air_time_s: 0.105 + (n + 16) * 0.0125 s; add
-d / 1500 m/s propagation):
+d / 1500 m/s propagation). Command sizes are those of version 1 (seq is still 3 bytes):
 
 | frame                                                  | bytes  | air time (s)        |
 |--------------------------------------------------------|--------|---------------------|
@@ -24,9 +31,10 @@ d / 1500 m/s propagation):
 | ACCEL with duration                                    | 14     | 0.4800              |
 | MOTORS, k motors non-zero                              | 10 + k | 0.4300 + 0.0125 k   |
 |   crawling gait (k = 4) / all twelve                   | 14, 22 | 0.4800, 0.5800      |
-| reply (ACK or NAK, with status)                        | 17     | 0.5175              |
+| reply (ACK or NAK, with status and history)            | 19     | 0.5425              |
 
-A DEPTH command and its reply keep the half-duplex channel busy 0.9475 s plus twice d / c.
+A DEPTH command and its reply keep the half-duplex channel busy 0.9725 s plus twice d / c (plus
+0.105 s for the modem's ack when the command went as an acknowledged unicast).
 """
 
 from __future__ import annotations
@@ -36,12 +44,23 @@ import struct
 from dataclasses import dataclass
 
 from zodiaq_fw.errors import AuthError, FrameError
+
+# The seq layout and History live in auth.py (the replay guard needs them and frames.py needs the
+# tags); they are re-exported here as part of the frame format.
+from zodiaq_fw.link.auth import ATTEMPT_BITS as ATTEMPT_BITS
+from zodiaq_fw.link.auth import BROADCAST as BROADCAST
+from zodiaq_fw.link.auth import HISTORY_DEPTH as HISTORY_DEPTH
 from zodiaq_fw.link.auth import KEY_LEN, TAG_LEN, compute_tag, tag_ok
+from zodiaq_fw.link.auth import MAX_ATTEMPTS as MAX_ATTEMPTS
+from zodiaq_fw.link.auth import NUMBER_MAX as NUMBER_MAX
+from zodiaq_fw.link.auth import SEQ_LEN as SEQ_LEN
+from zodiaq_fw.link.auth import SEQ_MAX as SEQ_MAX
+from zodiaq_fw.link.auth import History as History
+from zodiaq_fw.link.auth import make_seq as make_seq
+from zodiaq_fw.link.auth import split_seq as split_seq
 from zodiaq_fw.link.commands import Command, CommandId, NakReason, decode_args
 
-VERSION = 1
-SEQ_LEN = 3
-SEQ_MAX = (1 << (8 * SEQ_LEN)) - 1
+VERSION = 2
 MAX_PAYLOAD_LEN = 64
 _KIND_COMMAND = 0
 _KIND_REPLY = 1
@@ -49,8 +68,11 @@ _ACK_CODE = 0
 _PREFIX_LEN = 1 + SEQ_LEN
 MIN_COMMAND_LEN = _PREFIX_LEN + TAG_LEN
 _STATUS = struct.Struct(">HHBHH")
-REPLY_LEN = _PREFIX_LEN + _STATUS.size + TAG_LEN
+_HISTORY = struct.Struct(">BB")
+REPLY_LEN = _PREFIX_LEN + _STATUS.size + _HISTORY.size + TAG_LEN
 _UNKNOWN = 0xFFFF
+_MIN_SEQ = 1 << ATTEMPT_BITS  # number 1, attempt 0
+_NO_HISTORY = History()  # nothing known: a robot that has executed nothing since it started
 
 
 class UndecodableCommandError(FrameError):
@@ -79,26 +101,41 @@ class Status:
 
 @dataclass(frozen=True)
 class Reply:
-    seq: int
+    seq: int  # the seq of the transmission answered
     ack: bool
     reason: NakReason | None  # None exactly when ack
     status: Status
+    history: History = _NO_HISTORY
+
+    @property
+    def number(self) -> int:
+        return split_seq(self.seq)[0]
+
+    @property
+    def attempt(self) -> int:
+        return split_seq(self.seq)[1]
+
+    @property
+    def last_executed(self) -> int | None:
+        """The newest command number the robot reports executed (None: none in the window)."""
+        return self.number if self.ack else self.history.last_executed(self.number)
 
 
 def _header(kind: int, code: int) -> int:
     return VERSION << 6 | kind << 5 | code
 
 
-def _check_params(seq: int, key: bytes, robot_address: int) -> None:
-    if not 1 <= seq <= SEQ_MAX:
-        raise ValueError(f"seq {seq} outside 1..{SEQ_MAX} (exhausted: change the key)")
-    _check_key_address(key, robot_address)
+def _check_seq(seq: int) -> None:
+    if not _MIN_SEQ <= seq <= SEQ_MAX:
+        raise ValueError(
+            f"seq {seq} outside {_MIN_SEQ}..{SEQ_MAX} (number 1..{NUMBER_MAX}; exhausted: new key)"
+        )
 
 
-def _check_key_address(key: bytes, robot_address: int) -> None:
+def _check_key_address(key: bytes, robot_address: int, broadcast_ok: bool) -> None:
     if len(key) != KEY_LEN:
         raise ValueError(f"link key is {len(key)} bytes, want {KEY_LEN}")
-    if not 0 <= robot_address <= 0xFF:
+    if not (0 <= robot_address <= 0xFF or (broadcast_ok and robot_address == BROADCAST)):
         raise ValueError(f"robot address {robot_address} outside 0..255")
 
 
@@ -113,33 +150,43 @@ def _open(frame: bytes, kind: int, what: str, key: bytes, robot_address: int) ->
     if not tag_ok(key, robot_address, body, tag):
         raise AuthError(f"{what} frame: bad tag (wrong key, robot address or corrupted)")
     seq = int.from_bytes(frame[1:_PREFIX_LEN], "big")
-    if seq == 0:
-        raise FrameError(f"{what} frame: seq 0 is never sent")
+    if seq < _MIN_SEQ:
+        raise FrameError(f"{what} frame: seq {seq} has command number 0, never sent")
     return header & 0x1F, seq
 
 
 def encode_command(cmd: Command, seq: int, key: bytes, robot_address: int) -> bytes:
-    """The tagged command frame for cmd; ValueError if a value does not fit its field."""
-    _check_params(seq, key, robot_address)
+    """The tagged command frame for cmd; robot_address BROADCAST for the emergency SURFACE.
+
+    ValueError if a value does not fit its field, or for a broadcast of anything but SURFACE.
+    """
+    _check_seq(seq)
+    _check_key_address(key, robot_address, broadcast_ok=True)
+    if robot_address == BROADCAST and cmd.ID != CommandId.SURFACE:
+        raise ValueError(f"only SURFACE may be broadcast, not {cmd.ID.name}")
     body = bytes((_header(_KIND_COMMAND, cmd.ID),)) + seq.to_bytes(SEQ_LEN, "big")
     body += cmd.encode_args()
     return body + compute_tag(key, robot_address, body)
 
 
 def decode_command(frame: bytes, key: bytes, robot_address: int) -> tuple[int, Command]:
-    """(seq, command) of a received frame.
+    """(seq, command) of a received frame; robot_address BROADCAST for a broadcast packet.
 
-    Raises FrameError (length, header) or AuthError (tag) for frames that may be anyone's, and
-    UndecodableCommandError (a FrameError) for authentic frames with an unknown id or bad args.
-    The tag is checked before anything but length and header is parsed.
+    Raises FrameError (length, header, number 0, a broadcast that is not SURFACE) or AuthError
+    (tag) for frames that may be anyone's, and UndecodableCommandError (a FrameError) for
+    authentic frames with an unknown id or bad args. The tag is checked before anything but length
+    and header is parsed.
     """
-    _check_key_address(key, robot_address)
+    _check_key_address(key, robot_address, broadcast_ok=True)
     frame = bytes(frame)
     if not MIN_COMMAND_LEN <= len(frame) <= MAX_PAYLOAD_LEN:
         raise FrameError(
             f"command frame: length {len(frame)} outside {MIN_COMMAND_LEN}..{MAX_PAYLOAD_LEN}"
         )
     code, seq = _open(frame, _KIND_COMMAND, "command", key, robot_address)
+    if robot_address == BROADCAST and code != CommandId.SURFACE:
+        # Authentic, but a broadcast may only surface every robot: no answer, no NAK.
+        raise FrameError(f"broadcast frame seq {seq}: command id {code}, only SURFACE allowed")
     try:
         command_id = CommandId(code)
     except ValueError as err:
@@ -168,9 +215,14 @@ def encode_reply(
     status: Status,
     key: bytes,
     robot_address: int,
+    history: History = _NO_HISTORY,
 ) -> bytes:
-    """The tagged reply to the command with seq: ACK (reason None) or NAK (reason given)."""
-    _check_params(seq, key, robot_address)
+    """The tagged reply to the transmission with seq: ACK (reason None) or NAK (reason given).
+
+    Replies are always unicast: robot_address is the robot's own, never BROADCAST.
+    """
+    _check_seq(seq)
+    _check_key_address(key, robot_address, broadcast_ok=False)
     if ack != (reason is None):
         raise ValueError(f"reply: ack={ack} with reason {reason!r}; an ACK has none, a NAK one")
     if not 0 <= status.mode <= 0xFF:
@@ -190,12 +242,13 @@ def encode_reply(
         status.failsafes,
         _raw_or_unknown(status.supply_v, 100),
     )
+    body += _HISTORY.pack(history.executed, history.known)
     return body + compute_tag(key, robot_address, body)
 
 
 def decode_reply(frame: bytes, key: bytes, robot_address: int) -> Reply:
     """The reply in a received frame; FrameError (malformed) or AuthError (bad tag)."""
-    _check_key_address(key, robot_address)
+    _check_key_address(key, robot_address, broadcast_ok=False)
     frame = bytes(frame)
     if len(frame) != REPLY_LEN:
         raise FrameError(f"reply frame: length {len(frame)}, want {REPLY_LEN}")
@@ -206,11 +259,19 @@ def decode_reply(frame: bytes, key: bytes, robot_address: int) -> Reply:
             reason = NakReason(code)
         except ValueError as err:
             raise FrameError(f"reply frame seq {seq}: unknown NAK reason {code}") from err
+    status_end = _PREFIX_LEN + _STATUS.size
     depth_raw, heading_raw, mode, failsafes, supply_raw = _STATUS.unpack(
-        frame[_PREFIX_LEN:-TAG_LEN]
+        frame[_PREFIX_LEN:status_end]
     )
     if heading_raw >= 36000 and heading_raw != _UNKNOWN:
         raise FrameError(f"reply frame seq {seq}: heading {heading_raw} not below 36000")
+    executed, known = _HISTORY.unpack(frame[status_end:-TAG_LEN])
+    if known > HISTORY_DEPTH:
+        raise FrameError(f"reply frame seq {seq}: history known {known} above {HISTORY_DEPTH}")
+    if executed >> known:
+        raise FrameError(
+            f"reply frame seq {seq}: history mask {executed:#04x} has bits beyond known {known}"
+        )
     status = Status(
         depth_m=None if depth_raw == _UNKNOWN else depth_raw / 1000,
         heading_deg=None if heading_raw == _UNKNOWN else heading_raw / 100,
@@ -218,4 +279,10 @@ def decode_reply(frame: bytes, key: bytes, robot_address: int) -> Reply:
         failsafes=failsafes,
         supply_v=None if supply_raw == _UNKNOWN else supply_raw / 100,
     )
-    return Reply(seq=seq, ack=reason is None, reason=reason, status=status)
+    return Reply(
+        seq=seq,
+        ack=reason is None,
+        reason=reason,
+        status=status,
+        history=History(executed, known),
+    )

@@ -1,10 +1,9 @@
 """`zodiaq-fw surface`: the operator's console that sends authenticated commands over the Nanomodem.
 
-Operator syntax -> link command (parse_command_line), one command -> one acknowledged exchange with
-retries (SurfaceClient), an exchange -> one line of text (format_exchange), and the command-line
-front end (surface_main: one-shot or interactive). Every transmission of a command carries the same
-sequence number and the same bytes, so the robot executes it once however many replies are lost
-(auth.ReplayGuard answers a repeat without acting on it). Frames: link/frames.py; modem timing:
+Operator syntax -> link command (link/registry.py), the queue and its delivery (link/delivery.py
+on the modem: tools/surface_client.py), and the command-line front end here: one command and
+exit, or an interactive prompt that keeps taking commands while earlier ones are retried
+(urgent ones jump the queue; `queue` shows it). Frames: link/frames.py; modem timing:
 hardware.md section 7.
 """
 
@@ -12,438 +11,34 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import logging
 import math
 import os
 import queue
-import random
-import re
 import sys
 import threading
-from collections import deque
 from collections.abc import Awaitable, Callable
-from dataclasses import dataclass
 from pathlib import Path
-from typing import NoReturn, TextIO, TypeVar
+from typing import NoReturn, TextIO
 
 import serial  # type: ignore[import-untyped]  # pyserial ships no type hints
 
-from zodiaq_fw.control.helm import MISSION_MODE_CODE, MODE_CODES
-from zodiaq_fw.control.safety import FailsafeKind
 from zodiaq_fw.drivers.nanomodem import Nanomodem
-from zodiaq_fw.drivers.nanomodem_protocol import ADDRESS_MAX, Received
+from zodiaq_fw.drivers.nanomodem_protocol import ADDRESS_MAX
 from zodiaq_fw.errors import LinkError, ZodiaqError
-from zodiaq_fw.geometry import N_MOTORS
-from zodiaq_fw.link import frames
-from zodiaq_fw.link.auth import KEY_LEN
-from zodiaq_fw.link.commands import (
-    ACCEL_SCALE,
-    DEPTH_SCALE,
-    DURATION_SCALE,
-    ROTATE_SCALE,
-    AccelCommand,
-    CameraAction,
-    CameraCommand,
-    ClearCommand,
-    Command,
-    CommandLimits,
-    DepthCommand,
-    HeadingCommand,
-    HoldCommand,
-    MissionAbortCommand,
-    MissionId,
-    MissionStartCommand,
-    MotorsCommand,
-    RotateCommand,
-    StatusCommand,
-    StopCommand,
-    SurfaceCommand,
-    ZeroDepthCommand,
-    validate,
-)
+from zodiaq_fw.link import registry
+from zodiaq_fw.link.delivery import Order, Outcome
 from zodiaq_fw.link.keyfile import SequenceStore, load_key
-
-_log = logging.getLogger(__name__)
+from zodiaq_fw.tools.surface_client import (
+    DEFAULT_RETRIES,
+    SurfaceClient,
+    format_status,
+    order_line,
+    queue_lines,
+)
 
 _PROG = "zodiaq-fw surface"
 PROMPT = "zodiaq> "
-DEFAULT_RETRIES = 5
-RETRY_JITTER_S = 1.0  # a retry waits a random 0..1 s: longer than a command's 0.45 s air time
-DEFAULT_REPLY_TIMEOUT_S = 4.0
-
-# Largest magnitudes the frame fields hold (commands.py table), so a bad value is refused here, in
-# the operator's words, rather than by the encoder.
-_MAX_DEPTH_FIELD_M = 0xFFFF / DEPTH_SCALE
-_MAX_ROTATE_FIELD_DEG = 0x7FFF / ROTATE_SCALE
-_MAX_ACCEL_FIELD_MPS2 = 0x7FFF / ACCEL_SCALE
-_MAX_DURATION_FIELD_S = 0xFFFF / DURATION_SCALE
-_Choice = TypeVar("_Choice", MissionId, CameraAction)
-_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
-
-_NO_ARG_COMMANDS: dict[str, Command] = {
-    "status": StatusCommand(),
-    "hold": HoldCommand(),
-    "stop": StopCommand(),
-    "surface": SurfaceCommand(),
-    "zero-depth": ZeroDepthCommand(),
-    "clear": ClearCommand(),
-}
-
-MODE_NAMES = {code: mode.value for mode, code in MODE_CODES.items()} | {
-    MISSION_MODE_CODE: "MISSION"
-}
-"""The daemon's mode numbers as sent in every reply's status."""
-
-SYNTAX = {
-    "status": "status",
-    "hold": "hold",
-    "depth": "depth M  (metres, positive down)",
-    "heading": "heading DEG  (compass, clockwise from north)",
-    "rotate": "rotate +-DEG  (positive clockwise)",
-    "accel": "accel X Y [SECONDS]  (m/s^2 in the mission frame; default until changed)",
-    "stop": "stop  (motors off)",
-    "surface": "surface",
-    "motors": "motors N=T [N=T ...]  (motor 1..12, throttle -1..1; e.g. motors 6=-0.5 10=0.5)",
-    "mission": "mission start square|straight|crawl|descend_scan | mission abort",
-    "zero-depth": "zero-depth  (present pressure is depth 0)",
-    "camera": "camera start|stop|still",
-    "clear": "clear  (unlatch failsafes whose cause is gone)",
-}
-"""Operator syntax of every command, keyed by its first word (also the interactive help)."""
-
-
-# --- operator syntax ------------------------------------------------------------------------------
-
-
-def _fail(word: str, problem: str) -> NoReturn:
-    raise ValueError(f"{word}: {problem}; syntax: {SYNTAX[word]}")
-
-
-def _number(word: str, token: str, what: str) -> float:
-    if _NUMBER.fullmatch(token) is None:
-        _fail(word, f"{what} {token!r} is not a number")
-    value = float(token)
-    if not math.isfinite(value):
-        _fail(word, f"{what} {token!r} is not a finite number")
-    return value
-
-
-def _within(word: str, value: float, lo: float, hi: float, what: str, unit: str) -> None:
-    if not lo <= value <= hi:
-        _fail(word, f"{what} {value:g}{unit} outside {lo:g}..{hi:g}{unit}")
-
-
-def _arity(word: str, args: list[str], lo: int, hi: int) -> None:
-    if not lo <= len(args) <= hi:
-        want = f"{lo}" if lo == hi else f"{lo} to {hi}"
-        _fail(word, f"want {want} argument{'' if hi == 1 else 's'}, got {len(args)}")
-
-
-def _choice(word: str, token: str, enum: type[_Choice], what: str) -> _Choice:
-    try:
-        return enum[token.upper()]
-    except KeyError:
-        _fail(word, f"unknown {what} {token!r}")
-
-
-def _motors(args: list[str]) -> MotorsCommand:
-    if not args:
-        _fail("motors", "want at least one N=T")
-    throttle_by_motor: dict[int, float] = {}
-    for arg in args:
-        number, sep, throttle = arg.partition("=")
-        if not sep or not number.isdigit():
-            _fail("motors", f"{arg!r} is not N=T")
-        motor = int(number)
-        if not 1 <= motor <= N_MOTORS:
-            _fail("motors", f"motor {motor} not in 1..{N_MOTORS}")
-        if motor in throttle_by_motor:
-            _fail("motors", f"motor {motor} given twice")
-        value = _number("motors", throttle, f"M{motor} throttle")
-        _within("motors", value, -1.0, 1.0, f"M{motor} throttle", "")
-        throttle_by_motor[motor] = value
-    return MotorsCommand.of(throttle_by_motor)
-
-
-def _parse(word: str, args: list[str]) -> Command:
-    match word:
-        case "status" | "hold" | "stop" | "surface" | "zero-depth" | "clear":
-            _arity(word, args, 0, 0)
-            return _NO_ARG_COMMANDS[word]
-        case "depth":
-            _arity(word, args, 1, 1)
-            depth_m = _number(word, args[0], "M")
-            _within(word, depth_m, 0.0, _MAX_DEPTH_FIELD_M, "M", " m")
-            return DepthCommand(depth_m)
-        case "heading":
-            _arity(word, args, 1, 1)
-            return HeadingCommand(_number(word, args[0], "DEG"))
-        case "rotate":
-            _arity(word, args, 1, 1)
-            delta_deg = _number(word, args[0], "DEG")
-            lim = _MAX_ROTATE_FIELD_DEG
-            _within(word, delta_deg, -lim, lim, "DEG", " deg")
-            return RotateCommand(delta_deg)
-        case "accel":
-            _arity(word, args, 2, 3)
-            lim = _MAX_ACCEL_FIELD_MPS2
-            x_mps2 = _number(word, args[0], "X")
-            _within(word, x_mps2, -lim, lim, "X", " m/s^2")
-            y_mps2 = _number(word, args[1], "Y")
-            _within(word, y_mps2, -lim, lim, "Y", " m/s^2")
-            if len(args) == 2:
-                return AccelCommand(x_mps2, y_mps2)
-            duration_s = _number(word, args[2], "SECONDS")
-            if duration_s <= 0.0:
-                _fail(word, f"SECONDS {duration_s:g} must be above 0")
-            _within(word, duration_s, 0.0, _MAX_DURATION_FIELD_S, "SECONDS", " s")
-            return AccelCommand(x_mps2, y_mps2, duration_s)
-        case "motors":
-            return _motors(args)
-        case "mission":
-            if args[:1] == ["abort"]:
-                _arity(word, args, 1, 1)
-                return MissionAbortCommand()
-            if args[:1] != ["start"]:
-                _fail(word, "want 'start NAME' or 'abort'")
-            _arity(word, args, 2, 2)
-            return MissionStartCommand(_choice(word, args[1], MissionId, "mission"))
-        case "camera":
-            _arity(word, args, 1, 1)
-            return CameraCommand(_choice(word, args[0], CameraAction, "camera action"))
-    raise ValueError(f"unknown command {word!r}; commands: {', '.join(SYNTAX)} (type help)")
-
-
-def _limit_text(cmd: Command, limits: CommandLimits) -> str:
-    """The robot limit that an OUT_OF_RANGE from validate() refers to, in operator words."""
-    match cmd:
-        case DepthCommand():
-            return f"depth 0..{limits.max_depth_m:g} m"
-        case RotateCommand():
-            return f"rotation within +-{limits.max_rotate_deg:g} deg"
-        case AccelCommand():
-            return (
-                f"|(X, Y)| <= {limits.max_accel_mps2:g} m/s^2, "
-                f"SECONDS <= {limits.max_duration_s:g} s"
-            )
-        case MotorsCommand():
-            return f"|throttle| <= {limits.cap:g}"
-    return "the robot's limits"
-
-
-def parse_command_line(text: str, limits: CommandLimits | None = None) -> Command:
-    """The link command for one line of operator syntax (SYNTAX); ValueError with one line if bad.
-
-    Words are case-insensitive. With limits, values the robot would refuse as OUT_OF_RANGE are
-    refused here (commands.validate), so the operator hears it at once, not after a round trip.
-    """
-    words = text.lower().split()
-    if not words:
-        raise ValueError(f"empty command; commands: {', '.join(SYNTAX)} (type help)")
-    cmd = _parse(words[0], words[1:])
-    if limits is not None and (reason := validate(cmd, limits)) is not None:
-        raise ValueError(
-            f"{describe_command(cmd)}: beyond the robot's limits ({reason.name}); "
-            f"want {_limit_text(cmd, limits)}"
-        )
-    return cmd
-
-
-def describe_command(cmd: Command) -> str:
-    """cmd in operator syntax with units, e.g. "depth 1.5 m", "motors 6=-0.5 10=0.5"."""
-    match cmd:
-        case DepthCommand(depth_m=depth_m):
-            return f"depth {depth_m:g} m"
-        case HeadingCommand(heading_deg=heading_deg):
-            return f"heading {heading_deg:g} deg"
-        case RotateCommand(delta_deg=delta_deg):
-            return f"rotate {delta_deg:+g} deg"
-        case AccelCommand(x_mps2=x, y_mps2=y, duration_s=duration_s):
-            timed = "" if duration_s is None else f" for {duration_s:g} s"
-            return f"accel {x:g} {y:g} m/s^2{timed}"
-        case MotorsCommand(throttles=throttles):
-            pairs = [f"{i}={t:g}" for i, t in enumerate(throttles, start=1) if t != 0.0]
-            return "motors " + (" ".join(pairs) if pairs else "all=0")
-        case MissionStartCommand(mission=mission):
-            return f"mission start {MissionId(mission).name.lower()}"
-        case MissionAbortCommand():
-            return "mission abort"
-        case ZeroDepthCommand():
-            return "zero-depth"
-        case CameraCommand(action=action):
-            return f"camera {CameraAction(action).name.lower()}"
-    return cmd.ID.name.lower()
-
-
-# --- the exchange ---------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Exchange:
-    """One command and how it went; reply None = no reply after every attempt."""
-
-    command: Command
-    seq: int
-    reply: frames.Reply | None
-    attempts: int  # transmissions of the frame, 1 + retries used
-    range_m: float | None  # latest one-way range from a modem-level ack, m; None if none came
-    elapsed_s: float
-
-
-@dataclass
-class SurfaceStats:
-    """Counters over a client's life."""
-
-    sent: int = 0  # commands sent (send() calls), however many attempts each took
-    acked: int = 0  # commands that got their reply (ACK or NAK)
-    retries: int = 0  # retransmissions
-
-
-class SurfaceClient:
-    """Sends commands to one robot and waits for their replies, retrying with the same frame."""
-
-    def __init__(
-        self,
-        modem: Nanomodem,
-        robot_address: int,
-        key: bytes,
-        seq_store: SequenceStore,
-        retries: int = DEFAULT_RETRIES,
-        reply_timeout_s: float = DEFAULT_REPLY_TIMEOUT_S,
-        rng: random.Random | None = None,
-        retry_jitter_s: float = RETRY_JITTER_S,
-    ) -> None:
-        if not 0 <= robot_address <= ADDRESS_MAX:
-            raise ValueError(f"robot address {robot_address} outside 0..{ADDRESS_MAX}")
-        if len(key) != KEY_LEN:
-            raise ValueError(f"link key is {len(key)} bytes, want {KEY_LEN}")
-        if retries < 0:
-            raise ValueError(f"retries {retries} is negative")
-        if not (math.isfinite(reply_timeout_s) and reply_timeout_s > 0.0):
-            raise ValueError(f"reply timeout {reply_timeout_s!r} s must be a positive number")
-        self._modem = modem
-        self._robot = robot_address
-        self._key = key
-        self._seq_store = seq_store
-        self._retries = retries
-        self._reply_timeout_s = reply_timeout_s
-        self._rng = rng if rng is not None else random.Random()
-        self._retry_jitter_s = retry_jitter_s
-        self._lock = asyncio.Lock()  # one exchange at a time: seqs go out in order
-        self.stats = SurfaceStats()
-        self.sent_frames: deque[bytes] = deque(maxlen=1000)  # newest first-transmissions
-
-    @property
-    def modem(self) -> Nanomodem:
-        return self._modem
-
-    async def send(self, cmd: Command) -> Exchange:
-        """Send cmd and return how it went; raises AuthError only if the seq cannot be saved.
-
-        ValueError if cmd does not fit a frame (parse_command_line never builds such a command).
-        """
-        async with self._lock:
-            seq = self._seq_store.load() + 1
-            frame = frames.encode_command(cmd, seq, self._key, self._robot)
-            # Saved before the first transmission: after a crash the next seq is fresh, never one
-            # the robot may already have executed with other bytes (it would drop them silently).
-            self._seq_store.save(seq)
-            self.stats.sent += 1
-            self.sent_frames.append(frame)
-            loop = asyncio.get_running_loop()
-            t0_s = loop.time()
-            range_m: float | None = None
-            reply: frames.Reply | None = None
-            attempts = 0
-            while reply is None and attempts <= self._retries:
-                if attempts:
-                    self.stats.retries += 1
-                    _log.info("seq %d: no reply, retry %d of %d", seq, attempts, self._retries)
-                    # A random pause first: two stations whose packets collided would otherwise
-                    # retry in step and collide again, every time.
-                    await asyncio.sleep(self._rng.uniform(0.0, self._retry_jitter_s))
-                attempts += 1
-                try:
-                    acked_range_m = await self._modem.unicast_ack(self._robot, frame)
-                except LinkError as err:
-                    _log.warning("seq %d: attempt %d failed: %s", seq, attempts, err)
-                    # The frame may still have gone out: give the reply its full time.
-                    reply = await self._await_reply(seq, self._reply_timeout_s)
-                    continue
-                if acked_range_m is None:
-                    # #TO came 4 s after the packet: a reply sent after the robot heard the
-                    # frame (its ack lost on the way back) is already queued, or it is not coming.
-                    reply = await self._await_reply(seq, 0.0)
-                    continue
-                range_m = acked_range_m
-                reply = await self._await_reply(seq, self._reply_timeout_s)
-            if reply is not None:
-                self.stats.acked += 1
-            return Exchange(cmd, seq, reply, attempts, range_m, loop.time() - t0_s)
-
-    async def _await_reply(self, seq: int, timeout_s: float) -> frames.Reply | None:
-        """The first authentic reply echoing seq within timeout_s (0: only what is queued)."""
-        received = self._modem.received()
-        deadline_s = asyncio.get_running_loop().time() + timeout_s
-        while True:
-            try:
-                packet = received.get_nowait()
-            except asyncio.QueueEmpty:
-                remaining_s = deadline_s - asyncio.get_running_loop().time()
-                if remaining_s <= 0.0:
-                    return None
-                try:
-                    packet = await asyncio.wait_for(received.get(), remaining_s)
-                except TimeoutError:
-                    return None
-            reply = self._reply_to(seq, packet)
-            if reply is not None:
-                return reply
-
-    def _reply_to(self, seq: int, packet: Received) -> frames.Reply | None:
-        try:
-            reply = frames.decode_reply(packet.payload, self._key, self._robot)
-        except LinkError as err:  # FrameError or AuthError: noise, another link, a forgery
-            _log.debug("ignored %s packet of %d bytes: %s", packet.kind, len(packet.payload), err)
-            return None
-        if reply.seq != seq:
-            _log.debug("ignored a reply to seq %d while waiting for %d", reply.seq, seq)
-            return None
-        return reply
-
-
-def _or_unknown(value: float | None, fmt: str, unit: str) -> str:
-    return "unknown" if value is None else f"{value:{fmt}} {unit}"
-
-
-def format_status(status: frames.Status) -> str:
-    """A reply's status on one line: depth, heading, mode, failsafes, supply."""
-    mode = MODE_NAMES.get(status.mode, str(status.mode))
-    # Rounded before wrapping, so 359.99 deg reads 0.0 deg as on a compass, not 360.0.
-    heading_deg = None if status.heading_deg is None else round(status.heading_deg, 1) % 360.0
-    failsafes = ",".join(k.label for k in FailsafeKind if status.failsafes >> k & 1) or "none"
-    unknown = status.failsafes & ~sum(1 << k for k in FailsafeKind)
-    if unknown:
-        failsafes += f",{unknown:#06x}"
-    return (
-        f"depth {_or_unknown(status.depth_m, '.2f', 'm')} "
-        f"heading {_or_unknown(heading_deg, '.1f', 'deg')} mode {mode} "
-        f"failsafes {failsafes} supply {_or_unknown(status.supply_v, '.1f', 'V')}"
-    )
-
-
-def format_exchange(ex: Exchange) -> str:
-    """One line, e.g. "seq 42 depth 1.5 m -> ACK | <status> | range 14.2 m | 1 attempt, 2.4 s"."""
-    parts = [f"seq {ex.seq} {describe_command(ex.command)} -> "]
-    if ex.reply is None:
-        parts[0] += "no reply"
-    else:
-        reason = ex.reply.reason
-        parts[0] += "ACK" if reason is None else f"NAK {reason.name}"
-        parts.append(format_status(ex.reply.status))
-    parts.append(f"range {_or_unknown(ex.range_m, '.1f', 'm')}")
-    parts.append(f"{ex.attempts} attempt{'' if ex.attempts == 1 else 's'}, {ex.elapsed_s:.1f} s")
-    return " | ".join(parts)
+__all__ = ["PROMPT", "format_status", "surface_main"]
 
 
 # --- command line ---------------------------------------------------------------------------------
@@ -468,7 +63,7 @@ def _arg_parser() -> _Parser:
         prog=_PROG,
         description="Send authenticated commands to the robot over the surface Nanomodem. "
         "Options come first; without COMMAND an interactive prompt starts.",
-        epilog="commands: " + "; ".join(SYNTAX.values()),
+        epilog="commands: " + "; ".join(registry.SYNTAX.values()),
     )
     parser.add_argument("--port", required=True, help="surface modem's serial device or URL")
     parser.add_argument("--robot", required=True, help="robot modem address 0..255")
@@ -480,13 +75,14 @@ def _arg_parser() -> _Parser:
         "--retries",
         type=int,
         default=DEFAULT_RETRIES,
-        help=f"retries per command (default {DEFAULT_RETRIES})",
+        help=f"retries per command, 0..15 (default {DEFAULT_RETRIES})",
     )
     parser.add_argument(
-        "--timeout",
+        "--range",
         type=float,
-        default=DEFAULT_REPLY_TIMEOUT_S,
-        help="reply timeout after the modem's ack, s (default 4)",
+        default=None,
+        metavar="M",
+        help="acoustic range of the link, m: warn when the robot is beyond 80 %% of it",
     )
     parser.add_argument(
         "command", nargs=argparse.REMAINDER, metavar="COMMAND ...", help="one command, then exit"
@@ -558,7 +154,13 @@ def _resolve(future: asyncio.Future[str | None], line: str | None) -> None:
 
 
 def _help_text() -> str:
-    return "\n".join(["commands:", *(f"  {s}" for s in SYNTAX.values()), "  help | quit"])
+    return "\n".join(
+        ["commands:", *(f"  {line}" for line in registry.help_lines()), "  queue | help | quit"]
+    )
+
+
+def _line(client: SurfaceClient, order: Order) -> str:
+    return order_line(order, client.range_warning(order.range_m))
 
 
 async def _interactive(
@@ -567,30 +169,45 @@ async def _interactive(
     out: TextIO,
     err: TextIO,
 ) -> int:
-    while True:
-        line = await read_line(PROMPT)
+    """Read commands while earlier ones are delivered; print each one's ending as it comes."""
+    client.on_update = lambda order: print(_line(client, order), file=out, flush=True)
+    delivery = asyncio.create_task(client.run())
+    try:
+        while True:
+            line = await read_line(PROMPT)
+            text = "quit" if line is None else line.strip()
+            if not text:
+                continue
+            if text.lower() in ("quit", "exit"):
+                break
+            if text.lower() in ("help", "?"):
+                print(_help_text(), file=out)
+                continue
+            if text.lower() == "queue":
+                print("\n".join(queue_lines(client.dispatcher)), file=out, flush=True)
+                continue
+            try:
+                entry, cmd = registry.parse_line(text)
+                order = client.submit(cmd, broadcast=entry.broadcast)
+            except ValueError as error:
+                print(error, file=err)
+                continue
+            ahead = sum(1 for o in client.dispatcher.live() if o.priority < order.priority)
+            print(
+                f"#{order.ticket} {registry.describe_command(cmd)}: queued"
+                + (" (urgent: goes first)" if order.urgent else "")
+                + (f" behind {ahead}" if ahead else ""),
+                file=out,
+                flush=True,
+            )
+        if not client.idle():
+            print("waiting for the commands still in flight (Ctrl-C leaves them)", file=out)
+            await client.until(client.idle)
         if line is None:
             print(file=out)
-            return 0
-        text = line.strip()
-        if not text:
-            continue
-        if text.lower() in ("quit", "exit"):
-            return 0
-        if text.lower() in ("help", "?"):
-            print(_help_text(), file=out)
-            continue
-        try:
-            cmd = parse_command_line(text)
-        except ValueError as error:
-            print(error, file=err)
-            continue
-        try:
-            exchange = await client.send(cmd)
-        except ZodiaqError as error:
-            print(f"{_PROG}: {error}", file=err)
-            continue
-        print(format_exchange(exchange), file=out, flush=True)
+        return 0
+    finally:
+        delivery.cancel()
 
 
 async def _session(
@@ -599,8 +216,8 @@ async def _session(
     key: bytes,
     store: SequenceStore,
     retries: int,
-    timeout_s: float,
-    cmd: Command | None,
+    range_m: float | None,
+    parsed: tuple[registry.Entry, registry.Command] | None,
 ) -> int:
     """Open the modem, check it answers, then one command (exit status) or the prompt."""
     modem = Nanomodem(port)
@@ -615,15 +232,9 @@ async def _session(
         if own.address == robot:
             print(f"{_PROG}: surface modem on {port} has the robot's address", file=sys.stderr)
             return 2
-        client = SurfaceClient(modem, robot, key, store, retries, timeout_s)
-        if cmd is not None:
-            try:
-                exchange = await client.send(cmd)
-            except ZodiaqError as error:
-                print(f"{_PROG}: {error}", file=sys.stderr)
-                return 2
-            print(format_exchange(exchange), flush=True)
-            return 0 if exchange.reply is not None and exchange.reply.ack else 1
+        client = SurfaceClient(modem, robot, key, store, retries, acoustic_range_m=range_m)
+        if parsed is not None:
+            return await _one_shot(client, *parsed)
         print(
             f"surface modem {own.address:03d} ({own.supply_v:.1f} V) on {port}, robot {robot:03d}, "
             f"last seq {store.load()}; type help",
@@ -637,17 +248,37 @@ async def _session(
         await modem.close()
 
 
+async def _one_shot(client: SurfaceClient, entry: registry.Entry, cmd: registry.Command) -> int:
+    """Send one command; an UNKNOWN ending waits for the status poll that may settle it."""
+    delivery = asyncio.create_task(client.run())
+    try:
+        try:
+            order = await client.send(cmd, broadcast=entry.broadcast)
+            if order.outcome is Outcome.UNKNOWN:
+                print(_line(client, order), flush=True)
+                await client.until(lambda: order.executed is not None or client.idle())
+                if order.outcome is Outcome.UNKNOWN:
+                    return 1
+        except ZodiaqError as error:
+            print(f"{_PROG}: {error}", file=sys.stderr)
+            return 2
+        print(_line(client, order), flush=True)
+        return 0 if order.outcome is Outcome.EXECUTED else 1
+    finally:
+        delivery.cancel()
+
+
 def surface_main(argv: list[str]) -> int:
-    """`zodiaq-fw surface ...`; 0 ACK (or a clean interactive exit), 1 NAK / no reply, 2 bad use."""
+    """`zodiaq-fw surface ...`: 0 executed (or a clean interactive exit), 1 not, 2 bad use."""
     try:
         args = _arg_parser().parse_args(argv)
         robot = _robot_address(args.robot)
-        if args.retries < 0:
-            raise _UsageError(f"--retries {args.retries}: want 0 or more")
-        if not (math.isfinite(args.timeout) and args.timeout > 0.0):
-            raise _UsageError(f"--timeout {args.timeout:g}: want a positive number of seconds")
+        if not 0 <= args.retries <= DEFAULT_RETRIES:
+            raise _UsageError(f"--retries {args.retries}: want 0..{DEFAULT_RETRIES}")
+        if args.range is not None and not (math.isfinite(args.range) and args.range > 0.0):
+            raise _UsageError(f"--range {args.range:g}: want a positive number of metres")
         try:
-            cmd = parse_command_line(" ".join(args.command)) if args.command else None
+            cmd = registry.parse_line(" ".join(args.command)) if args.command else None
         except ValueError as error:
             raise _UsageError(str(error)) from error
         key = load_key(args.key)
@@ -659,7 +290,7 @@ def surface_main(argv: list[str]) -> int:
     except SystemExit as done:  # --help
         return done.code if isinstance(done.code, int) else 0
     try:
-        return asyncio.run(_session(args.port, robot, key, store, args.retries, args.timeout, cmd))
+        return asyncio.run(_session(args.port, robot, key, store, args.retries, args.range, cmd))
     except KeyboardInterrupt:
         print(file=sys.stderr)
         return 130

@@ -1,0 +1,379 @@
+"""The surface station's client: the delivery policy (link/delivery.py) on a real Nanomodem.
+
+Two tasks while `run()` runs: a reader that takes every authentic reply to the dispatcher, and a
+sender that transmits the dispatcher's next order, one attempt at a time:
+- an attempt is one acknowledged unicast (`$M`, odd attempt number); the modem's
+  acknowledgement gives the range (hardware.md section 7), then the robot's reply is awaited for
+  the measured round trip (delivery.RetryTimer);
+- urgent commands, retries, and every attempt while the link is losing replies go as a pair: an
+  unacknowledged copy (`$U`, the even number) at once followed by the acknowledged one, so one
+  lost packet does not cost the command a 4 s modem timeout; the robot holds its reply to the
+  even copy until the odd one has passed (command_link.py);
+- a surface command whose unicasts keep going unacknowledged also goes out once as an emergency
+  broadcast (`$B`, frames.BROADCAST), which every robot holding the key obeys.
+Sequence numbers are saved before the first transmission of each number, so a console restarted
+after a crash never reuses one.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import random
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from zodiaq_fw.control.helm import MISSION_MODE_CODE, MODE_CODES
+from zodiaq_fw.control.safety import FailsafeKind
+from zodiaq_fw.drivers.nanomodem import Nanomodem
+from zodiaq_fw.drivers.nanomodem_protocol import ADDRESS_MAX, Received
+from zodiaq_fw.errors import LinkError
+from zodiaq_fw.link import frames, registry
+from zodiaq_fw.link.auth import KEY_LEN
+from zodiaq_fw.link.commands import Command, StatusCommand, SurfaceCommand
+from zodiaq_fw.link.delivery import Dispatcher, Order, Outcome, RetryTimer
+from zodiaq_fw.link.keyfile import SequenceStore
+
+_log = logging.getLogger(__name__)
+
+DEFAULT_RETRIES = 15  # 16 attempts: every attempt number a command number holds
+RANGE_WARN_FRACTION = 0.8  # warn when the robot is this far out of the configured range
+BROADCAST_AFTER_UNACKED = 2  # surface goes out as a broadcast after this many unacked attempts
+# Attempts go as pairs of copies (one lost packet then costs no 4 s modem timeout) once the
+# fraction of attempts without a reply, averaged with this gain, is above PAIR_ABOVE_LOSS.
+LOSS_GAIN = 0.2
+PAIR_ABOVE_LOSS = 0.15
+
+
+MODE_NAMES = {code: mode.value for mode, code in MODE_CODES.items()} | {
+    MISSION_MODE_CODE: "MISSION"
+}
+"""The daemon's mode numbers as sent in every reply's status."""
+
+
+@dataclass
+class ClientStats:
+    """Counters over a client's life."""
+
+    submitted: int = 0
+    transmissions: int = 0
+    retries: int = 0  # attempts after an order's first
+    broadcasts: int = 0
+    replies: int = 0  # authentic replies heard
+
+
+class SurfaceClient:
+    """Delivers operator commands to one robot; see the module docstring."""
+
+    def __init__(
+        self,
+        modem: Nanomodem,
+        robot_address: int,
+        key: bytes,
+        seq_store: SequenceStore,
+        retries: int = DEFAULT_RETRIES,
+        rng: random.Random | None = None,
+        acoustic_range_m: float | None = None,
+        on_update: Callable[[Order], None] | None = None,
+    ) -> None:
+        if not 0 <= robot_address <= ADDRESS_MAX:
+            raise ValueError(f"robot address {robot_address} outside 0..{ADDRESS_MAX}")
+        if len(key) != KEY_LEN:
+            raise ValueError(f"link key is {len(key)} bytes, want {KEY_LEN}")
+        if not 0 <= retries < frames.MAX_ATTEMPTS:
+            raise ValueError(f"retries {retries} outside 0..{frames.MAX_ATTEMPTS - 1}")
+        self._modem = modem
+        self._robot = robot_address
+        self._key = key
+        self._seq_store = seq_store
+        self._rng = rng if rng is not None else random.Random()
+        self.acoustic_range_m = acoustic_range_m
+        self.on_update = on_update
+        self.dispatcher = Dispatcher(retries + 1)
+        self.timer = RetryTimer()
+        self.stats = ClientStats()
+        self.sent_frames: list[bytes] = []  # every frame this client put in the water
+        self.last_range_m: float | None = None
+        self._changed = asyncio.Event()  # a reply, a submission or an ending: look again
+        self._acked: tuple[int, float] | None = None  # (seq, time) of the latest modem ack
+        self._settle_poll: Order | None = None  # the latest status poll made to settle UNKNOWNs
+        self._poll_failed = False  # it got no reply: no more until the robot is heard again
+        self._loss = 0.0  # running fraction of attempts that got no reply
+
+    @property
+    def modem(self) -> Nanomodem:
+        return self._modem
+
+    @property
+    def robot_address(self) -> int:
+        return self._robot
+
+    # --- operator side ----------------------------------------------------------------------------
+
+    def submit(self, cmd: Command, *, broadcast: bool = False, internal: bool = False) -> Order:
+        """Queue cmd (ValueError if it cannot be framed); `run()` delivers it."""
+        cmd.encode_args()  # refuse now what no frame can carry
+        entry = registry.entry_for(cmd, broadcast=broadcast)
+        order, ended = self.dispatcher.submit(
+            cmd,
+            self._now(),
+            urgent=entry.urgent,
+            group=entry.group,
+            supersedes=entry.supersedes,
+            broadcast=entry.broadcast,
+            internal=internal,
+        )
+        self.stats.submitted += 1
+        if not internal:
+            self._poll_failed = False
+        for old in ended:
+            self._notify(old)
+        self._changed.set()
+        return order
+
+    async def send(self, cmd: Command, *, broadcast: bool = False) -> Order:
+        """Queue cmd and wait until it has ended (for one-shot use; `run()` must be running)."""
+        order = self.submit(cmd, broadcast=broadcast)
+        await self.until(lambda: not order.outcome.live)
+        return order
+
+    async def until(self, done: Callable[[], bool]) -> None:
+        while not done():
+            self._changed.clear()
+            await self._changed.wait()
+
+    def idle(self) -> bool:
+        """Nothing left to send or settle."""
+        return not self.dispatcher.live()
+
+    # --- tasks ------------------------------------------------------------------------------------
+
+    async def run(self) -> None:
+        """Deliver orders until cancelled."""
+        reader = asyncio.create_task(self._read_replies())
+        try:
+            while True:
+                order = self.dispatcher.next_order()
+                if order is None:
+                    if self.dispatcher.unsettled() and not self._poll_failed:
+                        # An UNKNOWN waits for a reply's history: ask for one (once, until the
+                        # robot is heard again or the operator sends something).
+                        poll = self.submit(StatusCommand(), internal=True)
+                        self._settle_poll = poll
+                        continue
+                    self._changed.clear()
+                    await self._changed.wait()
+                    continue
+                await self._attempt(order)
+                if order is self._settle_poll and order.outcome is Outcome.UNKNOWN:
+                    self._poll_failed = True
+        finally:
+            reader.cancel()
+
+    async def _read_replies(self) -> None:
+        received = self._modem.received()
+        while True:
+            packet = await received.get()
+            reply = self._decode(packet)
+            if reply is None:
+                continue
+            self.stats.replies += 1
+            self._poll_failed = False
+            now = self._now()
+            if self._acked is not None and self._acked[0] == reply.seq:
+                self.timer.sample(now - self._acked[1])  # unambiguous: each seq is sent once
+            for order in self.dispatcher.on_reply(reply, now):
+                self._notify(order)
+            self._changed.set()
+
+    async def _attempt(self, order: Order) -> None:
+        d = self.dispatcher
+        if d.needs_number(order):
+            d.begin(order, self._new_number())
+        d.start_attempt(order)
+        if order.attempts > 1:
+            self.stats.retries += 1
+        if order.broadcast:
+            await self._transmit_broadcast(order)
+            got = await self._await_reply(order, self.timer.timeout_s)
+            if not got:
+                d.attempt_failed(order, self._now())
+                self._notify(order)  # a broadcast is sent once: it ends UNKNOWN unless answered
+            return
+        if self._paired(order):
+            await self._transmit(order, acknowledged=False)
+        try:
+            range_m = await self._transmit(order, acknowledged=True)
+        except LinkError as err:
+            _log.warning("#%d: attempt %d failed: %s", order.ticket, order.attempts, err)
+            range_m, wait_s = None, self.timer.timeout_s  # it may have gone out
+        else:
+            # No modem ack: #TO came 4 s after the packet, so a reply would be in by now.
+            wait_s = 0.0 if range_m is None else self.timer.timeout_s
+        got = await self._await_reply(order, wait_s)
+        self._loss = (1.0 - LOSS_GAIN) * self._loss + LOSS_GAIN * (0.0 if got else 1.0)
+        if got or not order.outcome.live:
+            return
+        order.unacked = 0 if range_m is not None else order.unacked + 1
+        if d.attempt_failed(order, self._now()):
+            self._notify(order)
+            return
+        if (
+            isinstance(order.command, SurfaceCommand)
+            and order.unacked >= BROADCAST_AFTER_UNACKED
+            and not order.broadcast_sent
+        ):
+            order.broadcast_sent = True
+            await self._transmit_broadcast(order)
+            if await self._await_reply(order, self.timer.timeout_s):
+                return
+        if d.preempted(order):
+            d.set_aside(order)
+            return
+        await self._pause(order, self.timer.pause_s(order.fails, self._rng))
+
+    def _paired(self, order: Order) -> bool:
+        """Whether this attempt goes as a pair of copies: urgent, retried, or a lossy link."""
+        return order.urgent or order.fails > 0 or self._loss > PAIR_ABOVE_LOSS
+
+    async def _transmit(self, order: Order, *, acknowledged: bool) -> float | None:
+        """Put one frame of order in the water; the range if the modem acknowledged it.
+
+        Raises LinkError when the modem refused or did not answer an acknowledged unicast.
+        """
+        seq = self.dispatcher.take_attempt(order, copy=not acknowledged)
+        frame = frames.encode_command(order.command, seq, self._key, self._robot)
+        self.sent_frames.append(frame)
+        self.stats.transmissions += 1
+        if not acknowledged:
+            try:
+                await self._modem.unicast(self._robot, frame)
+            except LinkError as err:
+                _log.warning("#%d seq %d: copy not sent: %s", order.ticket, seq, err)
+            return None
+        range_m = await self._modem.unicast_ack(self._robot, frame)  # LinkError to the caller
+        if range_m is not None:
+            self._acked = (seq, self._now())
+            order.range_m = self.last_range_m = range_m
+        return range_m
+
+    async def _transmit_broadcast(self, order: Order) -> None:
+        seq = self.dispatcher.take_attempt(order)
+        frame = frames.encode_command(SurfaceCommand(), seq, self._key, frames.BROADCAST)
+        self.sent_frames.append(frame)
+        self.stats.transmissions += 1
+        self.stats.broadcasts += 1
+        try:
+            await self._modem.broadcast(frame)
+        except LinkError as err:
+            _log.warning("#%d seq %d: emergency broadcast not sent: %s", order.ticket, seq, err)
+
+    async def _await_reply(self, order: Order, timeout_s: float) -> bool:
+        """Wait up to timeout_s for order to end or to be preempted; True if it ended."""
+        deadline = self._now() + timeout_s
+        while order.outcome.live and not self.dispatcher.preempted(order):
+            remaining = deadline - self._now()
+            if remaining <= 0.0:
+                break
+            self._changed.clear()
+            try:
+                # asyncio.timeout, not wait_for: in 3.11 wait_for can swallow a cancellation
+                # that arrives as the event is set, and the client would never stop.
+                async with asyncio.timeout(remaining):
+                    await self._changed.wait()
+            except TimeoutError:
+                break
+        if order.outcome.live and self.dispatcher.preempted(order):
+            self.dispatcher.set_aside(order)
+        return not order.outcome.live
+
+    async def _pause(self, order: Order, pause_s: float) -> None:
+        """The random pause before a retry; a more urgent order cuts it short."""
+        await self._await_reply(order, pause_s)
+
+    def _new_number(self) -> int:
+        number = frames.split_seq(self._seq_store.load())[0] + 1
+        # Saved before the first transmission, with its last attempt number: after a crash the
+        # next number is fresh, never one the robot may already have executed.
+        self._seq_store.save(frames.make_seq(number, frames.MAX_ATTEMPTS - 1))
+        return number
+
+    def _decode(self, packet: Received) -> frames.Reply | None:
+        try:
+            return frames.decode_reply(packet.payload, self._key, self._robot)
+        except LinkError as err:  # FrameError or AuthError: noise, another link, a forgery
+            _log.debug("ignored %s packet of %d bytes: %s", packet.kind, len(packet.payload), err)
+            return None
+
+    def _notify(self, order: Order) -> None:
+        if self.on_update is not None and not order.internal:
+            self.on_update(order)
+
+    def _now(self) -> float:
+        return asyncio.get_running_loop().time()
+
+    def range_warning(self, range_m: float | None) -> str | None:
+        """A warning when range_m nears the configured acoustic range, else None."""
+        limit = self.acoustic_range_m
+        if range_m is None or limit is None or range_m < RANGE_WARN_FRACTION * limit:
+            return None
+        return f"robot at {range_m:.1f} m of the {limit:g} m acoustic range"
+
+
+def order_line(order: Order, warning: str | None = None) -> str:
+    """One line per ended order, e.g. "#3 depth 1.5 m: executed (ACK) | <status> | range ..."."""
+    head = f"#{order.ticket} {registry.describe_command(order.command)}"
+    if order.broadcast:
+        head += " (broadcast)"
+    word = order.outcome.value
+    if order.outcome is Outcome.REFUSED and order.reason is not None:
+        word += f" (NAK {order.reason.name})"
+    elif order.settled_by is not None:
+        word += f" (settled by the reply to #{order.settled_by})"
+    parts = [f"{head}: {word}"]
+    if order.reply is not None:
+        parts.append(format_status(order.reply.status))
+    parts.append("range " + ("unknown" if order.range_m is None else f"{order.range_m:.1f} m"))
+    if warning:
+        parts.append(f"WARNING {warning}")
+    elapsed = "" if order.ended_s is None else f", {order.ended_s - order.submitted_s:.1f} s"
+    n = order.attempts
+    parts.append(f"{n} attempt{'' if n == 1 else 's'}{elapsed}")
+    return " | ".join(parts)
+
+
+def queue_lines(dispatcher: Dispatcher) -> list[str]:
+    """The live orders in sending order, one line each."""
+    live = sorted(dispatcher.live(), key=lambda o: (o.priority, o.ticket))
+    if not live:
+        return ["queue empty"]
+    lines = []
+    for i, o in enumerate(live):
+        state = "waiting to be settled" if o.awaiting_settlement else o.outcome.value
+        tries = f", {o.attempts} attempt{'' if o.attempts == 1 else 's'}" if o.attempts else ""
+        mark = ">" if i == 0 else " "
+        urgent = " urgent" if o.urgent else ""
+        lines.append(
+            f"{mark} #{o.ticket} {registry.describe_command(o.command)}{urgent}: {state}{tries}"
+        )
+    return lines
+
+
+def _or_unknown(value: float | None, fmt: str, unit: str) -> str:
+    return "unknown" if value is None else f"{value:{fmt}} {unit}"
+
+
+def format_status(status: frames.Status) -> str:
+    """A reply's status on one line: depth, heading, mode, failsafes, supply."""
+    mode = MODE_NAMES.get(status.mode, str(status.mode))
+    # Rounded before wrapping, so 359.99 deg reads 0.0 deg as on a compass, not 360.0.
+    heading_deg = None if status.heading_deg is None else round(status.heading_deg, 1) % 360.0
+    failsafes = ",".join(k.label for k in FailsafeKind if status.failsafes >> k & 1) or "none"
+    unknown = status.failsafes & ~sum(1 << k for k in FailsafeKind)
+    if unknown:
+        failsafes += f",{unknown:#06x}"
+    return (
+        f"depth {_or_unknown(status.depth_m, '.2f', 'm')} "
+        f"heading {_or_unknown(heading_deg, '.1f', 'deg')} mode {mode} "
+        f"failsafes {failsafes} supply {_or_unknown(status.supply_v, '.1f', 'V')}"
+    )
