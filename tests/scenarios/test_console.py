@@ -13,10 +13,11 @@ def test_console_commands_the_simulated_robot_over_a_pty(tmp_path: Path) -> None
     try:
         assert "--port" in options, options
         held = run_console(options, "hold")
-        assert held.returncode == 0 and "-> ACK" in held.stdout, held.stdout + held.stderr
+        assert held.returncode == 0 and ": executed |" in held.stdout, held.stdout + held.stderr
         assert "mode HOLD" in held.stdout, held.stdout
         refused = run_console(options, "depth", "9")
-        assert refused.returncode == 1 and "NAK OUT_OF_RANGE" in refused.stdout, refused.stdout
+        assert refused.returncode == 1, refused.stdout + refused.stderr
+        assert "refused (NAK OUT_OF_RANGE)" in refused.stdout, refused.stdout
     finally:
         sim.send_signal(signal.SIGTERM)
         sim.communicate(timeout=30)

@@ -86,8 +86,9 @@ def test_attacker_gets_nothing_accepted() -> None:
     link = s["link"]
     assert link["attacker_sent"] >= 2000, link
     assert link["attacker_accepted"] == 0, link
-    # Almost every attacker frame reached the robot and was dropped silently, unanswered.
-    assert link["rejected"] + link["stale"] >= 1900, link
+    # The attack reached the robot: most of its frames arrived intact (the rest collided with
+    # the operator's retries through the jam) and were dropped silently, unanswered.
+    assert link["rejected"] + link["stale"] >= 0.8 * link["attacker_sent"], link
     assert link["answered_retries"] + link["executed"] <= link["transmissions"], link
     # Only the operator's commands were executed, each once; the robot kept holding until the
     # jamming cut it off from the operator for link_loss_s, then it surfaced.

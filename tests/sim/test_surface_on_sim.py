@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import io
+import random
 import re
 import threading
 from collections.abc import AsyncIterator, Awaitable, Callable, Iterator
@@ -180,6 +181,7 @@ async def pool_of(
 @asynccontextmanager
 async def client_of(pool: Pool, **options: object) -> AsyncIterator[SurfaceClient]:
     """A SurfaceClient on the pool's surface modem, delivering while the block runs."""
+    options.setdefault("rng", random.Random(7))
     client = SurfaceClient(pool.surface, ROBOT, KEY, pool.store, **options)  # type: ignore[arg-type]
     task = asyncio.create_task(client.run())
     try:
@@ -354,10 +356,10 @@ def test_no_robot_at_all_gives_up_on_modem_timeouts(tmp_path: Path) -> None:
 
     order = run(main)
     assert (order.reply, order.range_m, order.attempts) == (None, None, 2), f"got {order}"
-    # Each attempt ends with the modem's #TO 4 s after its 0.405 s packet, with a random pause
-    # of at most 1 s between them.
+    # Each attempt ends with the modem's #TO 4 s after its 0.405 s packet; the retry, after a
+    # random pause of at most 1 s, first puts an unacknowledged copy in the water (0.455 s).
     elapsed = order.ended_s - order.submitted_s
-    assert 2 * 4.405 <= elapsed < 2 * 4.405 + 1.2, f"got {elapsed}"
+    assert 2 * 4.405 + 0.455 <= elapsed < 2 * 4.405 + 0.455 + 1.01, f"got {elapsed}"
 
 
 def test_link_errors_count_as_failed_attempts(tmp_path: Path) -> None:

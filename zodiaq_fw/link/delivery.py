@@ -83,7 +83,7 @@ class Order:
     executed: bool | None = None  # what the robot did, once known
     range_m: float | None = None  # latest one-way range from the modem's acknowledgement
     ended_s: float | None = None
-    settled_by: int | None = None  # number of the reply whose history settled it
+    settled_by: int | None = None  # ticket of the order whose reply's history settled it
     awaiting_settlement: bool = False  # preempted after transmitting: did its number execute?
 
     @property
@@ -217,6 +217,8 @@ class Dispatcher:
             order.next_attempt += 1
         if order.number is None or order.next_attempt >= frames.MAX_ATTEMPTS:
             raise ValueError(f"order {order.ticket}: no attempt number left under its number")
+        if not order.outcome.live:
+            raise ValueError(f"order {order.ticket} is {order.outcome.value}: nothing to send")
         seq = frames.make_seq(order.number, order.next_attempt)
         order.next_attempt += 1
         order.transmissions += 1
@@ -256,7 +258,9 @@ class Dispatcher:
             verdict = _executed_before(reply, number, other.numbers)
             if verdict is None:
                 continue
-            other.executed, other.settled_by = verdict, number
+            witness = self._by_number.get(number)
+            other.executed = verdict
+            other.settled_by = None if witness is None else witness.ticket
             other.awaiting_settlement = False
             if other.outcome is Outcome.UNKNOWN:
                 other.outcome = Outcome.EXECUTED if verdict else Outcome.NOT_EXECUTED

@@ -192,7 +192,8 @@ async def _interactive(
             except ValueError as error:
                 print(error, file=err)
                 continue
-            ahead = sum(1 for o in client.dispatcher.live() if o.priority < order.priority)
+            place = (order.priority, order.ticket)
+            ahead = sum(1 for o in client.dispatcher.live() if (o.priority, o.ticket) < place)
             print(
                 f"#{order.ticket} {registry.describe_command(cmd)}: queued"
                 + (" (urgent: goes first)" if order.urgent else "")

@@ -42,6 +42,9 @@ BROADCAST_AFTER_UNACKED = 2  # surface goes out as a broadcast after this many u
 # Attempts go as pairs of copies (one lost packet then costs no 4 s modem timeout) once the
 # fraction of attempts without a reply, averaged with this gain, is above PAIR_ABOVE_LOSS.
 LOSS_GAIN = 0.2
+# A reply arrives about 0.8 s after the modem's ack (0.2 s at the robot, 0.54 s of air time):
+# how long the channel is left to it when a more urgent command is waiting, s.
+REPLY_DUE_S = 1.0
 PAIR_ABOVE_LOSS = 0.15
 
 
@@ -96,6 +99,9 @@ class SurfaceClient:
         self.last_range_m: float | None = None
         self._changed = asyncio.Event()  # a reply, a submission or an ending: look again
         self._acked: tuple[int, float] | None = None  # (seq, time) of the latest modem ack
+        # After an acknowledged frame the robot's reply is on its way: transmitting before it
+        # has arrived would deafen both ends (half duplex), so the next frame waits for it.
+        self._quiet_until_s = 0.0
         self._settle_poll: Order | None = None  # the latest status poll made to settle UNKNOWNs
         self._poll_failed = False  # it got no reply: no more until the robot is heard again
         self._loss = 0.0  # running fraction of attempts that got no reply
@@ -179,6 +185,7 @@ class SurfaceClient:
                 continue
             self.stats.replies += 1
             self._poll_failed = False
+            self._quiet_until_s = 0.0
             now = self._now()
             if self._acked is not None and self._acked[0] == reply.seq:
                 self.timer.sample(now - self._acked[1])  # unambiguous: each seq is sent once
@@ -188,6 +195,11 @@ class SurfaceClient:
 
     async def _attempt(self, order: Order) -> None:
         d = self.dispatcher
+        quiet_s = self._quiet_until_s - self._now()
+        if quiet_s > 0.0:
+            await asyncio.sleep(quiet_s)
+            if d.next_order() is not order:
+                return  # superseded or overtaken meanwhile: choose again
         if d.needs_number(order):
             d.begin(order, self._new_number())
         d.start_attempt(order)
@@ -254,6 +266,7 @@ class SurfaceClient:
         range_m = await self._modem.unicast_ack(self._robot, frame)  # LinkError to the caller
         if range_m is not None:
             self._acked = (seq, self._now())
+            self._quiet_until_s = self._now() + min(self.timer.timeout_s, REPLY_DUE_S)
             order.range_m = self.last_range_m = range_m
         return range_m
 
@@ -328,8 +341,10 @@ def order_line(order: Order, warning: str | None = None) -> str:
     word = order.outcome.value
     if order.outcome is Outcome.REFUSED and order.reason is not None:
         word += f" (NAK {order.reason.name})"
+    elif order.outcome is Outcome.SUPERSEDED and order.executed is not None:
+        word += " (the robot had executed it)" if order.executed else " (never executed)"
     elif order.settled_by is not None:
-        word += f" (settled by the reply to #{order.settled_by})"
+        word += " (told by a later reply)"
     parts = [f"{head}: {word}"]
     if order.reply is not None:
         parts.append(format_status(order.reply.status))
