@@ -1,7 +1,7 @@
 # ZodiAq prototype: the firmware's belief about the robot (the simulator's truth lives in hw_sim).
 # Check with: zodiaq-fw check-config config/zodiaq.yaml
 # Schema and limits: zodiaq_fw/config.py; section guide: config/README.md.
-# Section numbers refer to /work/shared/design/model.md and hardware.md.
+# Section numbers refer to docs/model.md and docs/hardware.md.
 config_version: 1
 
 robot:                          # model.md 1 and 6

@@ -91,6 +91,7 @@ class _Arrival:
     start_s: float
     end_s: float
     tx_id: int
+    flight_s: float
 
 
 @dataclass
@@ -131,6 +132,7 @@ class AcousticChannel:
         self._next_tx_id = 0
         self._silences: list[tuple[float, float]] = []
         self._aborted: set[int] = set()
+        self._delivering: _Arrival | None = None
 
     def attach(self, node: ChannelNode) -> None:
         """Put a modem in the water."""
@@ -168,6 +170,17 @@ class AcousticChannel:
         """True distance between two transducers, m."""
         return float(np.linalg.norm(np.asarray(a.position()) - np.asarray(b.position())))
 
+    def delivery_flight_s(self) -> float:
+        """Propagation time of the packet being handed to a node now, s (only inside on_packet).
+
+        Distance from the sender's transducer, where it was when the packet left, to the
+        receiver's, over the sound speed: what a modem times a range by. RuntimeError outside a
+        delivery.
+        """
+        if self._delivering is None:
+            raise RuntimeError("AcousticChannel.delivery_flight_s: no packet is being delivered")
+        return self._delivering.flight_s
+
     def transmit(self, sender: ChannelNode, packet: AcousticPacket) -> float:
         """Send a packet now; returns the time its last bit leaves the sender, s."""
         state = self._state(sender)
@@ -193,7 +206,7 @@ class AcousticChannel:
                 self.stats.lost += 1
                 continue
             delay = distance / self.sound_speed_mps
-            arrival = _Arrival(start, start + delay, end + delay, tx_id)
+            arrival = _Arrival(start, start + delay, end + delay, tx_id, delay)
             receiver.arrivals.append(arrival)
             self.schedule(arrival.end_s, functools.partial(self._deliver, key, arrival, packet))
         return end
@@ -241,7 +254,11 @@ class AcousticChannel:
             if corrupted_n == 0
             else AcousticPacket(packet.kind, packet.src, packet.dst, payload)
         )
-        receiver.node.on_packet(delivered, corrupted_n)
+        outer, self._delivering = self._delivering, arrival
+        try:
+            receiver.node.on_packet(delivered, corrupted_n)
+        finally:
+            self._delivering = outer
 
     def _silenced(self, arrival: _Arrival) -> bool:
         return any(s < arrival.end_s and e > arrival.sent_s for s, e in self._silences)

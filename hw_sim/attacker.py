@@ -19,8 +19,10 @@ from hw_sim.modem import SimNanomodem
 from zodiaq_fw.link import frames
 from zodiaq_fw.link.commands import CommandId
 
-# Between two transmissions: the modem's local ack and serial time (s).
+# Between two transmissions: the modem's local ack and scheduling slack (s); the command's own
+# bytes take their serial time on top (10 bits per byte at 9600 Bd).
 _GUARD_S = 0.06
+_BYTE_S = 10 / 9600
 
 
 @dataclass
@@ -77,5 +79,6 @@ class Attacker:
                 self.modem.write(command)
                 self.modem.read_available()  # its local acks are of no interest
                 self.sent.append(frame)
-                await asyncio.sleep(packet_air_time_s("unicast", len(frame)) + _GUARD_S)
+                serial_s = len(command) * _BYTE_S
+                await asyncio.sleep(serial_s + packet_air_time_s("unicast", len(frame)) + _GUARD_S)
             self.done_s = asyncio.get_running_loop().time()

@@ -2,10 +2,21 @@
 
 Part: Succorfish Nanomodem v3, Newcastle NM3 firmware ("Nanomodem v3.2 User guide", summarised in
 hardware.md section 7). Commands (``$?``, ``$A``, ``$P``, ``$B``, ``$U``, ``$M``, ``$V``, ``$Q``)
-must arrive complete within ~2 ms of their first byte or the modem answers ``E``. Replies end in
+have no terminator; a gap of more than ~2 ms between two bytes of one makes the modem give it up
+and answer ``E`` (the bytes after it are strays, ignored up to the next ``$``). Replies end in
 CR LF. Received packets are printed with their length field (``#Bxxxnn<data>``, ``#Unn<data>``);
-ping and acknowledged unicast results are ``#RxxxTyyyyy`` timed from true distances, or ``#TO``
-4 s after the packet left.
+ping and acknowledged unicast results are ``#RxxxTyyyyy``, the time of flight of the answer the
+channel carried (true distance / true sound speed, in 31.25 us ticks), or ``#TO`` 4 s after the
+packet left.
+
+The serial line is paced like the wire: 8N1 is 10 bits a byte, so at 9600 Bd each byte takes
+1.0417 ms, both ways, on the clock handed in (the event loop's: simulated or wall time). Bytes
+written by the host reach the modem one by one, each 1.0417 ms after the previous one or after
+its write, whichever is later (a USB serial adapter's FIFO feeding the UART); the gap rule is
+judged on these arrival times, so a burst write never times out and a host that pauses between
+bytes does. The modem's output reaches the host the same way: a 26-byte reply is readable over
+27.1 ms, byte by byte (``read_available`` gives what has arrived so far). The ranges do not
+depend on the clock: in a wall-clock run the loop's lag is no time of flight.
 
 Simulator choices where the guide is silent: a transmit command while the modem is still sending
 or waiting for a ping/ack answer gets ``E``; bytes before a ``$`` are ignored; ``$Q`` answers
@@ -16,12 +27,14 @@ packets carry a ``Q<lqi>D<doppler>`` addendum, Doppler always ``+000`` (not mode
 Faults (``inject_fault``, windows [start_s, start_s + d) of event loop time, see hw_sim/faults.py):
 - ``nack``: every complete command is answered ``E`` (received packets are still printed, and
   acknowledged unicasts and pings still answered over the water).
-- ``stuck``: the firmware hangs: input is swallowed, nothing is printed, nothing is heard or
-  answered on the water; a packet already leaving the transducer finishes.
+- ``stuck``: the firmware hangs: input is swallowed, nothing is printed (output still on the
+  line when it hangs included), nothing is heard or answered on the water; a packet already
+  leaving the transducer finishes.
 - ``garbage``: random bytes are interleaved into the output (after each byte, one in
   ``GARBAGE_BYTE_P``), from the Generator handed in as ``rng``.
-- ``reset``: the modem reboots at start_s: unread output, a half-received command, a ping or ack
-  wait and a packet in the water are dropped; silent and deaf for d; then default state (the
+- ``reset``: the modem reboots at start_s: unread output and output still on the line, a
+  half-received command and bytes still coming in, a ping or ack wait and a packet in the water
+  are dropped; silent and deaf for d; then default state (the
   address is kept: it is in non-volatile memory).
 - ``gone``: the modem and its USB serial adapter lose power: as ``reset``, and the host's handle
   dies. Reads and writes raise serial.SerialException as pyserial does for a vanished USB port,
@@ -30,19 +43,26 @@ Faults (``inject_fault``, windows [start_s, start_s + d) of event loop time, see
 """
 
 import errno
+import functools
 import logging
+import math
+from collections import deque
 from collections.abc import Callable
 
 import numpy as np
 import serial  # type: ignore[import-untyped]  # pyserial ships no type hints
 
-from hw_sim.acoustic import AcousticChannel, AcousticPacket, PacketKind, packet_air_time_s
+from hw_sim.acoustic import AcousticChannel, AcousticPacket, PacketKind
 from hw_sim.faults import FaultKind, FaultTimeline, make_fault
 
 _log = logging.getLogger(__name__)
 
+BAUD = 9600
+"""The modem's serial rate, Bd (its only one)."""
+BITS_PER_BYTE = 10
+"""8N1 on the wire: start bit, 8 data bits, stop bit."""
 COMMAND_TIMEOUT_S = 0.002
-"""A command must be complete this long after its first byte."""
+"""The command timeout: more than this between two bytes of a command and it is answered ``E``."""
 RESULT_TIMEOUT_S = 4.0
 """Ping / acknowledged unicast: ``#TO`` this long after the packet left without an answer."""
 RANGE_TICK_S = 3.125e-5
@@ -51,6 +71,8 @@ GARBAGE_BYTE_P = 0.2
 """Under a ``garbage`` fault, the chance that a random byte follows each byte sent to the host."""
 _BUILD_DATE = "2021-05-26T09:23:46"
 _DIGITS = frozenset(b"0123456789")
+_CLOCK_SLACK_S = 1e-6
+"""A timer may run this much before its time (asyncio runs what is due within its resolution)."""
 _SILENT_KINDS: tuple[FaultKind, ...] = ("stuck", "reset", "gone")
 # pyserial's messages (serialposix) for a USB serial device that vanished under an open port.
 _WRITE_LOST = "write failed: [Errno 5] Input/output error"
@@ -65,7 +87,8 @@ class SimNanomodem:
 
     In-process byte interface: ``write(data)``, ``read_available()``, ``set_listener(cb)`` (``cb()``
     is called whenever new output bytes are waiting; setting one is the host's open of the port).
-    ``commands`` and ``errors_n`` are handles for tests.
+    Both directions run at ``baud`` (module docstring). ``commands`` and ``errors_n`` are handles
+    for tests.
     """
 
     def __init__(
@@ -78,24 +101,40 @@ class SimNanomodem:
         supply_v: float = 12.0,
         version: str | None = None,
         rng: np.random.Generator | None = None,
+        baud: int = BAUD,
     ) -> None:
         """``rng``: draws the bytes of a ``garbage`` fault (None: such a fault is refused)."""
         if not 0 <= address <= 255:
             raise ValueError(f"SimNanomodem address must be 0..255, got {address}")
+        if baud <= 0:
+            raise ValueError(f"SimNanomodem baud rate must be positive, got {baud}")
         self.address = address
+        self.byte_time_s = BITS_PER_BYTE / baud
+        """Serial time of one byte, s (1.0417 ms at 9600 Bd)."""
         self.supply_v = supply_v
         self.version = version
         self._channel = channel
         self._position = position
         self._now_s = now_s
         self._in = bytearray()
-        self._in_started_s = 0.0
-        self._in_generation = 0
+        """The command being received."""
+        self._in_last_s = 0.0
+        """When its latest byte arrived, s."""
+        self._rx: deque[tuple[float, int]] = deque()
+        """(arrival time, byte) of bytes the host wrote that are still on the line."""
+        self._rx_free_s = -math.inf
+        """When the line from the host has sent its last queued byte, s."""
+        self._rx_wake_s: float | None = None
+        self._tx: deque[tuple[float, int]] = deque()
+        """(arrival time at the host, byte) of output still on the line."""
+        self._tx_free_s = -math.inf
+        self._tx_wake_s: float | None = None
         self._out = bytearray()
+        """Output that has reached the host and waits to be read."""
         self._listener: Callable[[], None] | None = None
         self._busy_until_s = 0.0
-        self._awaiting: tuple[int, float, int] | None = None
-        """(peer address, time our packet ended, token) of the ping or acked unicast in flight."""
+        self._awaiting: tuple[int, int] | None = None
+        """(peer address, token) of the ping or acked unicast in flight."""
         self._token = 0
         self._last_corrupted_n: int | None = None
         self.commands: list[bytes] = []
@@ -128,6 +167,9 @@ class SimNanomodem:
 
     def _lose_power(self, gone: bool) -> None:
         self._in.clear()
+        self._rx.clear()
+        self._tx.clear()
+        self._rx_free_s = self._tx_free_s = -math.inf
         self._out.clear()
         self._awaiting = None
         self._busy_until_s = 0.0
@@ -137,8 +179,8 @@ class SimNanomodem:
             self._severed = True
             self._listener = None
 
-    def _silent(self) -> bool:
-        now = self._now_s()
+    def _silent(self, at_s: float | None = None) -> bool:
+        now = self._now_s() if at_s is None else at_s
         return any(self._faults.active(kind, now) for kind in _SILENT_KINDS)
 
     # --- serial side ------------------------------------------------------------------------------
@@ -164,47 +206,120 @@ class SimNanomodem:
         self._listener = listener
 
     def read_available(self) -> bytes:
-        """All output bytes not read yet; serial.SerialException on a handle a ``gone`` killed."""
+        """Output bytes that have reached the host and were not read yet.
+
+        serial.SerialException on a handle a ``gone`` killed.
+        """
         self._catch_up()
         if self._severed:
             raise serial.SerialException(_READ_LOST)
+        self._release_output(self._now_s())
         data = bytes(self._out)
         self._out.clear()
         return data
 
     def write(self, data: bytes) -> None:
-        """Bytes from the host's TX line; serial.SerialException on a handle a ``gone`` killed."""
+        """Bytes onto the host's TX line; serial.SerialException on a handle a ``gone`` killed.
+
+        They reach the modem one byte time apart, behind any still on the line.
+        """
         self._catch_up()
         if self._severed:
             raise serial.SerialException(_WRITE_LOST)
-        if self._silent():
+        if not data:
             return
-        now = self._now_s()
-        if self._in and now - self._in_started_s > COMMAND_TIMEOUT_S:
-            self._command_timed_out(self._in_generation)
-        for b in data:
-            if not self._in:
-                if b != ord("$"):
-                    continue
-                self._in_started_s = now
-                self._in_generation += 1
-            self._in.append(b)
-            self._try_command()
+        self._serve_input()
+        start = max(self._now_s(), self._rx_free_s)
+        for i, b in enumerate(data, start=1):
+            self._rx.append((start + i * self.byte_time_s, b))
+        self._rx_free_s = self._rx[-1][0]
+        self._arm_input()
+
+    # --- the line from the host -------------------------------------------------------------------
+
+    def _serve_input(self) -> None:
+        """Take every byte that has arrived by now, in order; time out a command left hanging."""
+        now = self._now_s() + _CLOCK_SLACK_S
+        while self._rx and self._rx[0][0] <= now:
+            at_s, b = self._rx.popleft()
+            self._receive(at_s, b)
+        if self._in and now >= self._in_last_s + COMMAND_TIMEOUT_S:
+            # Any byte still on the line arrives after now: the gap is already too long.
+            self._command_timed_out()
+
+    def _receive(self, at_s: float, b: int) -> None:
+        if self._silent(at_s):
+            return
+        if self._in and at_s - self._in_last_s > COMMAND_TIMEOUT_S:
+            # Only when the loop ran late; on time, the timeout's own timer came first.
+            self._command_timed_out()
+        if not self._in:
+            if b != ord("$"):
+                return
+        self._in.append(b)
+        self._in_last_s = at_s
+        self._try_command()
+
+    def _arm_input(self) -> None:
+        """One timer for the next thing due on the input side: a byte, or the command timeout."""
+        due = math.inf
+        if self._rx:
+            due = self._rx[0][0]
         if self._in:
-            generation = self._in_generation
-            self._channel.schedule(
-                self._in_started_s + COMMAND_TIMEOUT_S,
-                lambda: self._command_timed_out(generation),
-            )
+            due = min(due, self._in_last_s + COMMAND_TIMEOUT_S)
+        if due == math.inf or (self._rx_wake_s is not None and self._rx_wake_s <= due):
+            return
+        self._rx_wake_s = due
+        self._channel.schedule(due, functools.partial(self._input_timer, due))
+
+    def _input_timer(self, due_s: float) -> None:
+        if self._rx_wake_s == due_s:
+            self._rx_wake_s = None
+        self._catch_up()
+        self._serve_input()
+        self._arm_input()
+
+    # --- the line to the host ---------------------------------------------------------------------
 
     def _emit(self, data: bytes) -> None:
         if self._severed or self._silent():
             return
         if self._faults.active("garbage", self._now_s()):
             data = self._garble(data)
-        self._out += data
-        if self._listener is not None:
+        start = max(self._now_s(), self._tx_free_s)
+        for i, b in enumerate(data, start=1):
+            self._tx.append((start + i * self.byte_time_s, b))
+        self._tx_free_s = self._tx[-1][0]
+        self._arm_output()
+
+    def _release_output(self, now_s: float) -> bool:
+        """Move the output that has reached the host by ``now_s`` to ``_out``; True if any did."""
+        now = now_s + _CLOCK_SLACK_S
+        moved = False
+        while self._tx and self._tx[0][0] <= now:
+            at_s, b = self._tx.popleft()
+            # A firmware that hangs or loses power stops feeding its UART.
+            if not self._severed and not self._silent(at_s):
+                self._out.append(b)
+                moved = True
+        return moved
+
+    def _arm_output(self) -> None:
+        if not self._tx:
+            return
+        due = self._tx[0][0]
+        if self._tx_wake_s is not None and self._tx_wake_s <= due:
+            return
+        self._tx_wake_s = due
+        self._channel.schedule(due, functools.partial(self._output_timer, due))
+
+    def _output_timer(self, due_s: float) -> None:
+        if self._tx_wake_s == due_s:
+            self._tx_wake_s = None
+        self._catch_up()
+        if self._release_output(self._now_s()) and self._listener is not None:
             self._listener()
+        self._arm_output()
 
     def _garble(self, data: bytes) -> bytes:
         assert self._rng is not None  # inject_fault refuses garbage without one
@@ -221,11 +336,10 @@ class SimNanomodem:
         self.errors_n += 1
         self._emit(b"E\r\n")
 
-    def _command_timed_out(self, generation: int) -> None:
-        if self._in and generation == self._in_generation:
-            _log.debug("SimNanomodem %03d: incomplete command %r timed out", self.address, self._in)
-            self._in.clear()
-            self._error()
+    def _command_timed_out(self) -> None:
+        _log.debug("SimNanomodem %03d: incomplete command %r timed out", self.address, self._in)
+        self._in.clear()
+        self._error()
 
     def _try_command(self) -> None:
         """Execute the buffered command once complete; reject it as soon as it cannot be valid."""
@@ -267,10 +381,9 @@ class SimNanomodem:
         self._in.clear()
         self._error()
         if restart:
-            # A new command began in the middle of the broken one: keep it.
+            # A new command began in the middle of the broken one: keep it (it arrived just now,
+            # so _in_last_s is its time).
             self._in.append(ord("$"))
-            self._in_started_s = self._now_s()
-            self._in_generation += 1
 
     # --- commands ---------------------------------------------------------------------------------
 
@@ -326,11 +439,11 @@ class SimNanomodem:
     def _await_answer(self, peer: int, tx_end_s: float) -> None:
         self._token += 1
         token = self._token
-        self._awaiting = (peer, tx_end_s, token)
+        self._awaiting = (peer, token)
         self._channel.schedule(tx_end_s + RESULT_TIMEOUT_S, lambda: self._answer_timed_out(token))
 
     def _answer_timed_out(self, token: int) -> None:
-        if self._awaiting is not None and self._awaiting[2] == token:
+        if self._awaiting is not None and self._awaiting[1] == token:
             self._awaiting = None
             self._emit(b"#TO\r\n")
 
@@ -379,13 +492,15 @@ class SimNanomodem:
     def _on_ack(self, packet: AcousticPacket) -> None:
         if packet.dst != self.address or self._awaiting is None:
             return
-        peer, tx_end_s, _ = self._awaiting
+        peer, _ = self._awaiting
         if packet.src != peer:
             return
         self._awaiting = None
-        # Time of flight from timing alone, as the firmware measures it: round trip minus the ack's
-        # own air time, halved. The true sound speed is the channel's; the firmware's 1500 m/s only
-        # enters when the host converts ticks to metres.
-        round_trip_s = self._now_s() - tx_end_s - packet_air_time_s("ack", 0)
-        ticks = min(99999, max(0, round(round_trip_s / 2 / RANGE_TICK_S)))
+        # The firmware halves the round trip it timed. Here the one-way time is the flight of the
+        # answer as the channel carried it (true distance / true sound speed): the loop's clock
+        # would add its lag in a wall-clock run (1 ms is 1.5 m), and in simulated time the two
+        # legs differ only by how far the nodes moved in 0.1 s. The firmware's 1500 m/s enters
+        # only when the host converts ticks to metres.
+        flight_s = self._channel.delivery_flight_s()
+        ticks = min(99999, max(0, round(flight_s / RANGE_TICK_S)))
         self._emit(b"#R%03dT%05d\r\n" % (peer, ticks))

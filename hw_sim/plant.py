@@ -1,7 +1,7 @@
 """Physics of the ZodiAq robot in a pool: the truth that the simulated chips report.
 
 A 6-DoF rigid body with 12 flagella, a pool floor and a water surface, built from
-design/model.md sections 1, 2 and 6 (geometry written out here again on purpose: hw_sim never
+docs/model.md sections 1, 2 and 6 (geometry written out here again on purpose: hw_sim never
 imports zodiaq_fw, so one bug is not mirrored on both sides).
 
 Frames: world W is ENU with its origin on the water surface (depth_m = -z); body B has its origin
@@ -14,8 +14,9 @@ I_O = I_G + m (|r|^2 1 - r r^T) the inertia about the GC, g = 9.80665 m/s^2, e_z
                                 - (D_l + D_q |v_r|) v_r + F_floor e_z + F_ext,   v_r = v - current
       with the submerged fraction s = clip((depth + band) / (2 band), 0, 1); drag, thrust and
       added mass keep their full values at the surface (the robot only bobs inside the band)
-  flagellum i (speed omega_i, outward face normal n_i):
-      f_i = -k_f s_T omega_i^2 n_i (through the GC),  tau_i = -k_q s_T omega_i |omega_i| n_i
+  flagellum i (speed omega_i, axis a_i: the outward face normal n_i unless built otherwise,
+  gain g_i: 1 unless built otherwise, PlantParams.as_built):
+      f_i = -k_f s_T g_i omega_i^2 a_i (through the GC),  tau_i = -k_q s_T g_i omega_i |omega_i| a_i
   moments in B about the GC:
       T_B = r x (R^T (-m g e_z)) + sum tau_i - (R_l + R_q |w|) w + R^T T_ext
   Fossen's rigid-body equations about the GC, added mass isotropic on translation only (so it adds
@@ -111,7 +112,7 @@ _VEC3_FIELDS = (
 class PlantParams:
     """The pool and the robot as they really are (the firmware's config is only its belief).
 
-    Defaults are design/model.md section 6. Inertia is the diagonal about the CM; cm_offset_m is
+    Defaults are docs/model.md section 6. Inertia is the diagonal about the CM; cm_offset_m is
     r_G in B; current_mps is the water velocity in W; failed_motors lists 1-based motors that
     neither turn nor push; motor_polarity is the wiring sign (-1: the motor spins against its
     throttle). floor_* shape the stiff floor contact. depth_noise_m, heading_noise_deg and
@@ -137,7 +138,8 @@ class PlantParams:
     motor_polarity: tuple[int, ...] = (1,) * MOTOR_COUNT
     current_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)
     water_density_kgm3: float = 997.0
-    surface_pressure_pa: float = 101325.0
+    surface_pressure_pa: float = 101325.0  # the air's, at the start of the run
+    pressure_drift_pa_per_h: float = 0.0  # the weather: the air pressure changes this fast
     water_temp_c: float = 25.0
     floor_depth_m: float = 3.0
     surface_band_m: float = 0.15
@@ -151,6 +153,10 @@ class PlantParams:
     depth_noise_m: float = 0.002
     heading_noise_deg: float = 0.8
     mag_hard_iron_ut: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    # As built, not as designed: each motor's thrust (and reaction torque) gain, and the axis it
+    # really pushes along (outward unit vectors in B; the design's face normals by default).
+    motor_gains: tuple[float, ...] = (1.0,) * MOTOR_COUNT
+    motor_axes_b: tuple[tuple[float, float, float], ...] = FACE_NORMALS_B
 
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):
@@ -162,6 +168,10 @@ class PlantParams:
                 coerced = _as_failed_motors(value)
             elif name == "motor_polarity":
                 coerced = _as_polarity(value)
+            elif name == "motor_gains":
+                coerced = _as_gains(value)
+            elif name == "motor_axes_b":
+                coerced = _as_axes(value)
             else:
                 coerced = _as_float(name, value)
             object.__setattr__(self, name, coerced)
@@ -185,13 +195,52 @@ class PlantParams:
             )
 
     @classmethod
-    def with_overrides(cls, overrides: Mapping[str, Any]) -> PlantParams:
-        """Defaults with scenario overrides; unknown keys and bad values raise ValueError."""
+    def with_overrides(
+        cls, overrides: Mapping[str, Any], base: PlantParams | None = None
+    ) -> PlantParams:
+        """base (the defaults) with scenario overrides; unknown keys, bad values: ValueError."""
         allowed = [field.name for field in dataclasses.fields(cls)]
         for key in overrides:
             if key not in allowed:
                 raise ValueError(f"plant.{key}: unknown key; allowed: {', '.join(allowed)}")
-        return cls(**dict(overrides))
+        return dataclasses.replace(base, **overrides) if base is not None else cls(**overrides)
+
+    @classmethod
+    def as_built(cls, seed: int) -> PlantParams:
+        """A robot as a workshop builds it, drawn from seed: not the firmware's model.
+
+        Each motor's thrust gain in 0.75..1.15 (flagella cast and mounted by hand; the paper's
+        square path drifted from such fabrication errors) and its axis tilted by up to 5 deg off
+        the face normal; the CM offset and the added mass 20 % off the design's (the firmware's
+        config holds the design values); a hard-iron offset of 1..2 uT that no calibration
+        removed (the motors' magnets, centimetres away); depth noise 2 mm and heading noise 1 deg.
+        """
+        rng = np.random.default_rng([seed, 0xB0117])
+        design = cls()
+        gains = tuple(float(g) for g in rng.uniform(0.75, 1.15, MOTOR_COUNT))
+        axes = tuple(
+            _tilted(
+                n, math.radians(float(rng.uniform(0.0, 5.0))), float(rng.uniform(0, 2 * math.pi))
+            )
+            for n in design.motor_axes_b
+        )
+        sign = rng.choice((-1.0, 1.0), size=2)
+        hard_iron = rng.normal(size=3)
+        hard_iron *= float(rng.uniform(1.0, 2.0)) / float(np.linalg.norm(hard_iron))
+        return dataclasses.replace(
+            design,
+            motor_gains=gains,
+            motor_axes_b=axes,
+            cm_offset_m=_vec3(np.asarray(design.cm_offset_m) * (1.0 + 0.2 * float(sign[0]))),
+            added_mass_kg=design.added_mass_kg * (1.0 + 0.2 * float(sign[1])),
+            mag_hard_iron_ut=_vec3(hard_iron),
+            depth_noise_m=0.002,
+            heading_noise_deg=1.0,
+        )
+
+
+PRESETS = ("as_built",)
+"""Scenario `plant: {preset: ...}` names (PlantParams.as_built)."""
 
 
 def _as_float(name: str, value: Any) -> float:
@@ -238,6 +287,49 @@ def _as_polarity(value: Any) -> tuple[int, ...]:
     ):
         raise ValueError(f"plant.motor_polarity: {value!r} is not a list of 12 signs (+1 or -1)")
     return tuple(int(sign) for sign in value)
+
+
+def _as_gains(value: Any) -> tuple[float, ...]:
+    if (
+        isinstance(value, (str, bytes))
+        or not isinstance(value, Sequence)
+        or len(value) != MOTOR_COUNT
+        or any(isinstance(g, bool) or not isinstance(g, (int, float)) for g in value)
+        or not all(math.isfinite(g) and g >= 0.0 for g in value)
+    ):
+        raise ValueError(f"plant.motor_gains: {value!r} is not a list of 12 gains >= 0")
+    return tuple(float(g) for g in value)
+
+
+def _as_axes(value: Any) -> tuple[tuple[float, float, float], ...]:
+    if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) or len(value) != 12:
+        raise ValueError(f"plant.motor_axes_b: {value!r} is not a list of 12 unit vectors")
+    axes = tuple(_as_vec3(f"motor_axes_b[{i}]", v) for i, v in enumerate(value))
+    for i, axis in enumerate(axes):
+        if abs(math.sqrt(sum(c * c for c in axis)) - 1.0) > 1e-6:
+            raise ValueError(f"plant.motor_axes_b[{i}]: {axis!r} is not a unit vector")
+    return axes
+
+
+def _vec3(values: npt.NDArray[np.float64]) -> tuple[float, float, float]:
+    x, y, z = (float(v) for v in values)
+    return x, y, z
+
+
+def _tilted(
+    n: tuple[float, float, float], tilt_rad: float, azimuth_rad: float
+) -> tuple[float, float, float]:
+    """Unit vector n tilted by tilt_rad towards the direction azimuth_rad around it."""
+    normal = np.asarray(n, dtype=float)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(normal[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u = np.cross(normal, helper)
+    u /= np.linalg.norm(u)
+    v = np.cross(normal, u)
+    side = math.cos(azimuth_rad) * u + math.sin(azimuth_rad) * v
+    tilted = math.cos(tilt_rad) * normal + math.sin(tilt_rad) * side
+    tilted /= np.linalg.norm(tilted)
+    x, y, z = (float(c) for c in tilted)
+    return x, y, z
 
 
 def _rotation(qw: float, qx: float, qy: float, qz: float) -> tuple[float, ...]:
@@ -329,7 +421,7 @@ class Plant:
     ) -> None:
         """Start at rest and level at depth_m (of the GC), x_B at compass heading_deg, time t0_s."""
         self._params = params
-        self._t_s = float(t0_s)
+        self._t_s = self._t0_s = float(t0_s)
         x_m, y_m = (float(item) for item in position_xy_m)
         self._pos = [x_m, y_m, -float(depth_m)]
         self._vel = [0.0, 0.0, 0.0]
@@ -477,7 +569,8 @@ class Plant:
         j00, j01, j02, j10, j11, j12, j20, j21, j22 = self._j_inv
         k_thrust = self._k_thrust
         k_torque = self._k_torque
-        normals = FACE_NORMALS_B
+        normals = p.motor_axes_b
+        gains = p.motor_gains
         alpha = 1.0 - math.exp(-dt_s / p.motor_lag_s) if p.motor_lag_s > 0.0 else 1.0
         if dt_s == 0.0:
             alpha = 0.0
@@ -509,8 +602,8 @@ class Plant:
                     settled = True
                 speed[i] = w_i
                 nx, ny, nz = normals[i]
-                sq = w_i * w_i
-                ssq = w_i * abs(w_i)
+                sq = gains[i] * w_i * w_i
+                ssq = gains[i] * w_i * abs(w_i)
                 sf_x += sq * nx
                 sf_y += sq * ny
                 sf_z += sq * nz
@@ -691,11 +784,16 @@ class Plant:
         return np.array(self._speed)
 
     @property
-    def pressure_pa(self) -> float:
-        """Absolute pressure at the GC, Pa (surface pressure when out of the water)."""
-        depth_m = max(0.0, self.depth_m)
+    def air_pressure_pa(self) -> float:
+        """The air's pressure now, Pa: surface_pressure_pa drifting with the weather."""
         p = self._params
-        return p.surface_pressure_pa + p.water_density_kgm3 * G_MPS2 * depth_m
+        return p.surface_pressure_pa + p.pressure_drift_pa_per_h * (self._t_s - self._t0_s) / 3600.0
+
+    @property
+    def pressure_pa(self) -> float:
+        """Absolute pressure at the GC, Pa (the air's when out of the water)."""
+        depth_m = max(0.0, self.depth_m)
+        return self.air_pressure_pa + self._params.water_density_kgm3 * G_MPS2 * depth_m
 
     @property
     def accel_body_mps2(self) -> npt.NDArray[np.float64]:

@@ -3,6 +3,23 @@
 The pty master is served from the event loop (``loop.add_reader``): bytes the firmware writes go to
 the modem's ``write``; the modem's output is written back to the master. The bridge keeps its own
 handle on the slave open, so the pty survives the firmware closing and reopening it.
+
+The pty itself has no baud rate (its termios speed is ignored): the pacing is the modem's. Its
+output comes out byte by byte at the modem's rate (1.0417 ms a byte at 9600 Bd) and is written to
+the master as it comes, so the host reads it spaced as from a USB serial adapter. What the host
+writes is handed to the modem as the OS delivers it, at the loop time it is read (wall time in
+``--realtime``), and the modem puts it on its line one byte time apart behind what is already
+there, as an adapter's FIFO does; the modem's ~2 ms command timeout is judged on those arrival
+times.
+
+Jitter: on a loaded machine a reply may be written to the master in bunches (the loop ran late
+and releases every byte that is due at once), and a host's write could in principle reach the
+master in pieces. No extra tolerance is added for the latter: a piece that comes while the line
+is still sending the earlier ones (n x 1.04 ms for n bytes) joins it without a gap, exactly as on
+an adapter; a loop that runs late reads what has come so far in one go, so its lag merges pieces
+and never splits them; and a small write (a command is at most 71 bytes) goes through the Linux
+pty in one piece. A piece more than ~2 ms after the line has emptied is a real gap, which the real
+modem would refuse too; widening the rule here would hide a host that writes a command in pieces.
 """
 
 import asyncio

@@ -26,10 +26,11 @@ import numpy as np
 from hw_sim.acoustic import AcousticChannel
 from hw_sim.attacker import Attacker
 from hw_sim.modem import SimNanomodem
+from hw_sim.plant import FACE_NORMALS_B, PlantParams
 from hw_sim.pty_bridge import PtyBridge, open_pty_modem
 from hw_sim.scenario import SHIPPED_CONFIG, Scenario, TimedAttack, TimedCommand
 from hw_sim.summary import Records, summarize
-from hw_sim.vtime import VirtualTimeLoop, vendor_sleeps_on
+from hw_sim.vtime import VirtualTimeLoop, WallClockSleepError, vendor_sleeps_on
 from hw_sim.world import TRUTH_COLUMNS, SimWorld
 from zodiaq_fw.config import Config, load_config
 from zodiaq_fw.daemon import DIVE_MARKER, Daemon
@@ -65,26 +66,22 @@ def sim_config(cfg: Config, state_dir: Path) -> Config:
 # The simulated wall clock: Unix time at the run's loop time 0 (2026-06-01 10:00 UTC), so the
 # ages the firmware keeps across restarts (the depth zero) are the same in every run.
 SIM_EPOCH_UNIX_S = 1_780_308_000.0
-# The depth zero was taken on deck this long before the run started (s).
-ZERO_TAKEN_BEFORE_S = 600.0
+# On deck the daemon must be ready (its depth zero taken) within this long, s.
+DECK_TIMEOUT_S = 30.0
 # systemd's RestartSec: a killed daemon starts again this long after (s).
 RESTART_S = 2.0
 
 
-def make_state_files(state_dir: Path, seed: int, surface_pressure_pa: float | None) -> bytes:
+def make_state_files(state_dir: Path, seed: int) -> bytes:
     """This run's robot state as after preparing a dive; returns the pre-shared key.
 
-    The depth zero taken on deck before the robot went in (the pool's air pressure; None: never
-    zeroed), a fresh key (mode 0600, deterministic for the seed), no sequence numbers used yet,
-    no dive in progress.
+    A fresh key (mode 0600, deterministic for the seed), no sequence numbers used yet, no depth
+    zero (the daemon takes its own on deck: _zero_on_deck), no dive in progress.
     """
     state_dir.mkdir(parents=True, exist_ok=True)
     for stale in (*state_dir.glob("*.seq"), state_dir / "surface_pressure"):
         stale.unlink(missing_ok=True)
     (state_dir / DIVE_MARKER).unlink(missing_ok=True)
-    if surface_pressure_pa is not None:
-        taken_s = SIM_EPOCH_UNIX_S - ZERO_TAKEN_BEFORE_S
-        (state_dir / "surface_pressure").write_text(f"{surface_pressure_pa:.1f} {taken_s:.0f}\n")
     key = np.random.default_rng([seed, 0x5EC]).integers(0, 256, 32, dtype=np.uint8).tobytes()
     path = state_dir / "link.key"
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
@@ -268,6 +265,37 @@ class _Run:
             self.current.request_stop(f"SIG{name}")
 
 
+def _platform(world: SimWorld, modem_port: Any, loop: asyncio.AbstractEventLoop) -> Platform:
+    return Platform(
+        i2c=world.bus,
+        bus_name=world.bus.name,
+        worker=InlineBusWorker(),
+        modem_port=modem_port,
+        truth=world.truth,
+        truth_columns=TRUTH_COLUMNS,
+        wall_time=lambda: SIM_EPOCH_UNIX_S + loop.time(),
+    )
+
+
+async def _zero_on_deck(world: SimWorld, daemon: Daemon) -> None:
+    """The daemon starts on deck, zeroes its depth sensor on the air, then is stopped.
+
+    As an operator prepares a dive: the robot is switched on out of the water and zeroes there
+    (the day's air pressure, as its own sensor reads it: offset, noise and all); the mission's
+    daemon then starts in the water and keeps that zero (control/depth_zero.py).
+    """
+    world.on_deck = True
+    try:
+        task = asyncio.create_task(daemon.run(install_signal_handlers=False))
+        ready = asyncio.create_task(daemon.ready.wait())
+        await asyncio.wait([task, ready], timeout=DECK_TIMEOUT_S, return_when="FIRST_COMPLETED")
+        ready.cancel()
+        daemon.request_stop("on deck: zeroed, going in")
+        await task
+    finally:
+        world.on_deck = False
+
+
 def _inject(world: SimWorld, scn: Scenario, origin_s: float, run: _Run) -> None:
     """Schedule the scenario's pushes, faults, leaks, heat, silences and signals."""
     loop = asyncio.get_running_loop()
@@ -382,8 +410,8 @@ def run_scenario(
     try:
         for old in ("telemetry.csv", "events.jsonl"):  # a rerun replaces the last run's logs
             (run_dir / old).unlink(missing_ok=True)
-        zeroed_pa = scn.plant.surface_pressure_pa if scn.zeroed_on_deck else None
-        key = make_state_files(state_dir, seed, zeroed_pa)
+        plant = scn.plant_for(seed)
+        key = make_state_files(state_dir, seed)
         cfg = sim_config(load_config(config_path, scn.config_overrides), state_dir)
         channel = AcousticChannel(
             np.random.default_rng([seed, 0xAC]),
@@ -394,7 +422,7 @@ def run_scenario(
             range_m=scn.link.range_m,
         )
         world = SimWorld(
-            scn.plant,
+            plant,
             loop.time,
             scn.start_depth_m,
             scn.start_heading_deg,
@@ -402,20 +430,16 @@ def run_scenario(
             channel,
             cfg.link.address,
         )
+        if scn.zeroed_on_deck:
+            deck = Daemon(cfg, _platform(world, world.modem, loop), run_dir / "deck")
+            with vendor_sleeps_on(loop):
+                loop.run_until_complete(_zero_on_deck(world, deck))
         if prepare_world is not None:
             prepare_world(world)
         station = _surface_station(
             world, cfg, key, state_dir, loop, seed, scn.link.retries, scn.link.range_m
         )
-        platform = Platform(
-            i2c=world.bus,
-            bus_name=world.bus.name,
-            worker=InlineBusWorker(),
-            modem_port=world.modem_port_override or world.modem,
-            truth=world.truth,
-            truth_columns=TRUTH_COLUMNS,
-            wall_time=lambda: SIM_EPOCH_UNIX_S + loop.time(),
-        )
+        platform = _platform(world, world.modem_port_override or world.modem, loop)
         recorder = _Recorder(world, int(scn.duration_s * cfg.control.rate_hz) + 100)
 
         def make_daemon(restarts: int) -> Daemon:
@@ -429,6 +453,8 @@ def run_scenario(
             code = loop.run_until_complete(
                 _mission(run, world, station, scn, recorder, progress, realtime, handle_signals)
             )
+    except WallClockSleepError as err:  # the message names the caller that slept
+        raise SimRunError(str(err)) from err
     finally:
         gc.collect()  # futures nobody awaited report their exception when collected
         loop.close()
@@ -448,6 +474,14 @@ def run_scenario(
         log_path=str(run_dir / "telemetry.csv"),
     )
     summary["link"] = link_summary(station, run.daemons, channel, origin)
+    summary["plant"] = plant_summary(scn, plant)
+    drift_pa = plant.pressure_drift_pa_per_h * scn.duration_s / 3600.0
+    summary["weather"] = {
+        "air_pressure_hpa": round(plant.surface_pressure_pa / 100.0, 2),
+        "drift_hpa_per_h": round(plant.pressure_drift_pa_per_h / 100.0, 3),
+        # how far the weather alone moves a depth reading over the run, m of water
+        "drift_m": round(abs(drift_pa) / (plant.water_density_kgm3 * 9.80665), 4),
+    }
     summary["restarts"] = len(run.daemons) - 1
     summary["loop_errors"] = loop_errors
     summary["signals"] = [
@@ -459,6 +493,21 @@ def run_scenario(
         for name, stop in run.signals
     ]
     return summary
+
+
+def plant_summary(scn: Scenario, plant: PlantParams) -> dict[str, Any]:
+    """The robot the run flew: the preset, and how it differs from the design."""
+    return {
+        "preset": scn.plant_preset,
+        "motor_gains": [round(g, 3) for g in plant.motor_gains],
+        "axis_tilt_deg": [
+            round(math.degrees(math.acos(min(1.0, sum(a * n for a, n in zip(ax, nominal))))), 2)
+            for ax, nominal in zip(plant.motor_axes_b, FACE_NORMALS_B)
+        ],
+        "cm_offset_m": [round(v, 4) for v in plant.cm_offset_m],
+        "added_mass_kg": round(plant.added_mass_kg, 3),
+        "mag_hard_iron_ut": [round(v, 2) for v in plant.mag_hard_iron_ut],
+    }
 
 
 def _reply_word(order: Order) -> str | None:

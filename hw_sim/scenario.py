@@ -21,8 +21,10 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from hw_sim.faults import FAULT_KINDS
-from hw_sim.plant import PlantParams
+from hw_sim.plant import PRESETS, PlantParams
 from hw_sim.world import FAULT_DEVICES
 from zodiaq_fw.config import Config, load_config, load_yaml
 from zodiaq_fw.daemon import command_limits
@@ -148,7 +150,7 @@ class Scenario:
     seed: int
     start_depth_m: float
     start_heading_deg: float
-    plant: PlantParams
+    plant: PlantParams  # the design's robot with the scenario's overrides (see plant_for)
     commands: tuple[TimedCommand, ...]
     events: tuple[TimedEvent, ...] = field(default=())
     attacks: tuple[TimedAttack, ...] = field(default=())
@@ -162,6 +164,22 @@ class Scenario:
     link: LinkParams = field(default_factory=LinkParams)
     score_from_s: float = 0.0
     zeroed_on_deck: bool = True  # the robot's depth zero was taken at the surface before the run
+    plant_preset: str | None = None  # plant: {preset: as_built}: a robot drawn from the run's seed
+    plant_overrides: Mapping[str, Any] = field(default_factory=dict)
+
+    def plant_for(self, seed: int) -> PlantParams:
+        """The robot and the weather of a run with this seed.
+
+        The preset (if any) drawn from seed, the day's air pressure drawn in 990..1035 hPa and
+        its drift in -1.5..1.5 hPa/h (unless the scenario sets them), then the overrides.
+        """
+        base = PlantParams.as_built(seed) if self.plant_preset is not None else PlantParams()
+        weather = np.random.default_rng([seed, 0xAE7])
+        drawn = {
+            "surface_pressure_pa": float(weather.uniform(99_000.0, 103_500.0)),
+            "pressure_drift_pa_per_h": float(weather.uniform(-150.0, 150.0)),
+        }
+        return PlantParams.with_overrides({**drawn, **self.plant_overrides}, base=base)
 
 
 # A command mapping's keys besides the command's own (zodiaq_fw.link.registry).
@@ -491,8 +509,14 @@ def parse_scenario(
     plant_overrides = _optional(body, "plant", {})
     if not isinstance(plant_overrides, Mapping):
         raise _fail(f"{source}: plant", f"expected a mapping, got {_shown(plant_overrides)}")
+    plant_overrides = dict(plant_overrides)
+    preset = plant_overrides.pop("preset", None)
+    if preset is not None:
+        _choice(f"{source}: plant.preset", preset, PRESETS, "plant preset")
     try:
         plant = PlantParams.with_overrides(plant_overrides)
+        if preset is not None:
+            PlantParams.with_overrides(plant_overrides, base=PlantParams.as_built(0))
     except ValueError as err:
         raise _fail(source, str(err)) from err
     overrides = _optional(body, "config", {})
@@ -510,6 +534,8 @@ def parse_scenario(
         ),
         start_heading_deg=_number(f"{source}: start.heading_deg", start.get("heading_deg", 0.0)),
         plant=plant,
+        plant_preset=preset,
+        plant_overrides=plant_overrides,
         commands=tuple(
             sorted(
                 (

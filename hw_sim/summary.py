@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from hw_sim.scenario import Scenario, TimedCommand
+from hw_sim.scenario import Scenario, TimedCommand, TimedEvent
 from zodiaq_fw.link.commands import AccelCommand, DepthCommand, HeadingCommand, RotateCommand
 
 DEPTH_TOLERANCE_M = 0.02
@@ -143,31 +143,66 @@ def _step(rec: Records, scn: Scenario, index: int, c: TimedCommand) -> dict[str,
     }
 
 
-def _recoveries(rec: Records, scn: Scenario) -> list[dict[str, Any]]:
-    """For each push: seconds after it ends until depth is back within tolerance for good."""
-    out = []
-    for e in scn.events:
-        if e.force_n == (0.0, 0.0, 0.0):
-            continue
-        end = e.at_s + e.duration_s
-        window = rec.t_s >= end
-        error = np.abs(rec.true_depth_m[window] - rec.depth_sp_m[window])
-        bad = np.nonzero(~(error <= DEPTH_TOLERANCE_M))[0]
-        t = rec.t_s[window]
-        back = (
-            0.0
-            if bad.size == 0
-            else (None if bad[-1] + 1 >= len(t) else float(t[bad[-1] + 1] - end))
-        )
-        out.append(
-            {
-                "at_s": e.at_s,
-                "push_n": list(e.force_n),
-                "max_excursion_m": round(float(np.max(error)), 4),
-                "recovered_s": None if back is None else round(back, 2),
-            }
-        )
+def _event_times(scn: Scenario) -> list[float]:
+    """When each entry of the scenario's events: starts (pushes, twists, attacks, faults, leaks,
+    heats, signals, link silences)."""
+    groups = (scn.events, scn.attacks, scn.faults, scn.leaks, scn.heats, scn.signals, scn.silences)
+    return sorted(e.at_s for group in groups for e in group)
+
+
+def _recovery(rec: Records, scn: Scenario, push: TimedEvent) -> dict[str, Any]:
+    """One push's excursion and recovery, measured in its own window.
+
+    The window runs from the push's start until the first of: the next entry of events: (of any
+    kind, a twist or another push included), the first tick whose depth setpoint differs from the
+    one the firmware held when the push began (e.g. a depth, hold, surface, stop or motors command
+    executed, or a failsafe surfacing; read from the records, so a command the link delivered late
+    ends it when it was executed, and one that leaves the depth setpoint alone does not), or the
+    run's end.
+    In it, the excursion is the largest |true depth - that setpoint|, and recovered_s the time from
+    the END of the push to the first tick after which the true depth stays within
+    DEPTH_TOLERANCE_M of it until the window ends (None: not back by then, or no setpoint).
+    """
+    out: dict[str, Any] = {
+        "at_s": push.at_s,
+        "push_n": list(push.force_n),
+        "until_s": None,
+        "max_excursion_m": None,
+        "recovered_s": None,
+    }
+    start = int(np.searchsorted(rec.t_s, push.at_s))
+    if start >= len(rec.t_s):
+        return out  # the run ended before the push
+    setpoint = rec.depth_sp_m[start]
+    later = [t for t in _event_times(scn) if t > push.at_s]
+    until = min(later) if later else math.inf
+    changed = np.nonzero(~(rec.depth_sp_m[start:] == setpoint))[0]  # nan differs from all
+    if changed.size:
+        until = min(until, float(rec.t_s[start + changed[0]]))
+    out["until_s"] = round(min(until, float(rec.t_s[-1])), 2)
+    if not math.isfinite(setpoint):
+        return out  # no depth held when the push began: nothing to come back to
+    window = (rec.t_s >= push.at_s) & (rec.t_s < until)
+    error = np.abs(rec.true_depth_m[window] - setpoint)
+    if error.size:
+        out["max_excursion_m"] = round(float(np.max(error)), 4)
+    push_end = push.at_s + push.duration_s
+    after = rec.t_s[window] >= push_end
+    t, error = rec.t_s[window][after], error[after]
+    if t.size == 0:
+        return out  # the window ended before the push did
+    bad = np.nonzero(~(error <= DEPTH_TOLERANCE_M))[0]
+    if bad.size == 0:
+        out["recovered_s"] = 0.0
+    elif bad[-1] + 1 < len(t):
+        out["recovered_s"] = round(float(t[bad[-1] + 1] - push_end), 2)
     return out
+
+
+def _recoveries(rec: Records, scn: Scenario) -> list[dict[str, Any]]:
+    """One entry per push (in time order; twists have none): see _recovery."""
+    pushes = sorted((e for e in scn.events if e.force_n != (0.0, 0.0, 0.0)), key=lambda e: e.at_s)
+    return [_recovery(rec, scn, e) for e in pushes]
 
 
 def _surfaced_at(rec: Records, failsafes: Sequence[Mapping[str, Any]]) -> float | None:

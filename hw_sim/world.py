@@ -53,6 +53,9 @@ class SimWorld:
         modem_address: int,
     ) -> None:
         self.now_s = now_s
+        # Before launch the robot sits on deck: its depth sensor reads the air (the daemon
+        # zeroes itself there); the plant already floats at the start depth, at rest.
+        self.on_deck = False
         self.plant = Plant(params, depth_m=depth_m, heading_deg=heading_deg, t0_s=now_s())
         rng = np.random.default_rng(seed)
         # Faults draw from their own stream, so injecting one leaves the sensor noise unchanged.
@@ -139,6 +142,8 @@ class SimWorld:
         return on_change
 
     def _pressure_truth(self) -> tuple[float, float]:
+        if self.on_deck:
+            return self.plant.air_pressure_pa, self.plant.water_temp_c
         return self.plant.pressure_pa, self.plant.water_temp_c
 
     def _imu_truth(self) -> ImuTruth:

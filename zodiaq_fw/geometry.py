@@ -1,6 +1,6 @@
 """Geometry of the dodecahedral shell and the effectiveness matrices of the paper's pair mixing.
 
-design/model.md sections 2 and 4. Body frame: z_B through M1's face, y_B through M3's azimuth.
+docs/model.md sections 2 and 4. Body frame: z_B through M1's face, y_B through M3's azimuth.
 Pair k (0-based here) is motors (2k+1, 2k+2) with axis a_k = n_(2k+1) and spin sign s_k.
 """
 

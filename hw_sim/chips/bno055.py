@@ -1,6 +1,6 @@
 """SimBNO055: the Bosch BNO055 9-axis IMU with sensor fusion, as its I2C register map answers.
 
-Datasheet parts modelled (summarised in design/hardware.md section 4): register map pages 0 and 1
+Datasheet parts modelled (summarised in docs/hardware.md section 4): register map pages 0 and 1
 with PAGE_ID 0x07 and auto-incrementing multi-byte access; chip ids 0x00..0x06 (CHIP_ID 0xA0);
 OPR_MODE 0x3D (CONFIG, the non-fusion modes ACCONLY..AMG, the fusion modes IMUPLUS, COMPASS, M4G,
 NDOF_FMC_OFF, NDOF), PWR_MODE 0x3E, SYS_TRIGGER 0x3F (RST_SYS 0x20: NACK for 650 ms, then CONFIG

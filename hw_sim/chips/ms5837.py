@@ -1,6 +1,6 @@
 """SimMS5837: the TE MS5837-30BA / -02BA pressure sensor as its I2C command interface answers.
 
-Datasheet parts modelled (summarised in design/hardware.md section 3): commands reset 0x1E, PROM
+Datasheet parts modelled (summarised in docs/hardware.md section 3): commands reset 0x1E, PROM
 read 0xA0 + 2i (i = 0..6), convert D1 0x40..0x4A / D2 0x50..0x5A per OSR, ADC read 0x00; the PROM
 layout (CRC-4 and product version in word 0); the maximum conversion times; the first and
 second order compensation of both models, which this module INVERTS: the truth (pressure,
@@ -29,8 +29,8 @@ _CMD_D1_FIRST = 0x40
 _CMD_D2_FIRST = 0x50
 _OSR_STEPS = 6  # OSR 256 .. 8192
 _RESET_TIME_S = 2.8e-3
-# Datasheet maximum conversion times per OSR 256..8192 (design/hardware.md rounds them to
-# 0.6/1.2/2.3/4.5/9.0/18 ms; a driver that waits only the rounded values reads 0 at OSR >= 2048).
+# Datasheet maximum conversion times per OSR 256..8192 (docs/hardware.md section 3); a driver
+# that waits only the rounded 0.6/1.2/2.3/4.5/9.0/18 ms reads 0 at OSR >= 2048.
 CONVERSION_TIME_MAX_S = (0.60e-3, 1.17e-3, 2.28e-3, 4.54e-3, 9.04e-3, 18.08e-3)
 # Simulated time from two float sums can differ by a few ulps; a driver that waits exactly the
 # conversion time must still see the result.

@@ -1,6 +1,6 @@
 """SimPCA9685: the NXP PCA9685 16-channel 12-bit PWM controller of an Adafruit DC Motor HAT.
 
-Datasheet parts modelled (summarised in design/hardware.md section 5): the 256-byte register file
+Datasheet parts modelled (summarised in docs/hardware.md section 5): the 256-byte register file
 (MODE1 0x00, MODE2 0x01, LEDn_ON_L..LEDn_OFF_H at 0x06 + 4n, ALL_LED_ON_L..ALL_LED_OFF_H 0xFA..0xFD,
 PRE_SCALE 0xFE) with power-on defaults; MODE1 auto-increment (AI, bit 5), SLEEP (bit 4: oscillator
 off, outputs off, the only state in which PRE_SCALE can be written) and RESTART (bit 7: set when

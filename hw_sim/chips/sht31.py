@@ -1,6 +1,6 @@
 """SimSHT31: the Sensirion SHT3x-DIS humidity and temperature sensor as its I2C commands answer.
 
-Datasheet parts modelled (summarised in design/hardware.md section 6): 16-bit commands, MSB first;
+Datasheet parts modelled (summarised in docs/hardware.md section 6): 16-bit commands, MSB first;
 single-shot measurement without clock stretching 0x2400/0x240B/0x2416 (high/medium/low
 repeatability, 15/6/4 ms: a read header before the result is ready is NACKed) and with clock
 stretching 0x2C06/0x2C0D/0x2C10 (the simulated read stretches no clock: data are ready at once);

@@ -5,7 +5,7 @@
 # link-loss failsafe surfaces the robot (safety.link_loss_s). Once the attacker stops, the
 # operator's first frame is answered at once, and a `clear` gives the operator the helm back.
 name: attack
-duration_s: 1500
+duration_s: 1600
 seed: 1
 start: {depth_m: 1.0, heading_deg: 0}
 commands:
@@ -16,9 +16,9 @@ commands:
   - {at_s: 650, cmd: status}
   - {at_s: 950, cmd: status}
   - {at_s: 1250, cmd: status}
-  - {at_s: 1400, cmd: status}
-  - {at_s: 1420, cmd: clear}
-  - {at_s: 1440, cmd: depth, depth_m: 1.0, settle_s: 60}
+  - {at_s: 1500, cmd: status}
+  - {at_s: 1520, cmd: clear}
+  - {at_s: 1540, cmd: depth, depth_m: 1.0, settle_s: 60}
 events:
   - {at_s: 90,  attack: replay, count: 3}
   - {at_s: 100, attack: forge, count: 1000}

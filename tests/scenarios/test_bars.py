@@ -83,6 +83,7 @@ def test_integral_action_removes_buoyancy_error(seed: int) -> None:
 @pytest.mark.parametrize("seed", SEEDS)
 def test_push_down_recovers(seed: int) -> None:
     (rec,) = summary("push", seed)["recoveries"]
+    assert rec["until_s"] == 60.0, f"the twist at 60 s ends the push's window, got {rec}"
     assert rec["max_excursion_m"] > 0.1, f"the push should move the robot, got {rec}"
     assert rec["recovered_s"] is not None and rec["recovered_s"] <= 30.0, f"want <= 30 s, got {rec}"
 

@@ -19,7 +19,10 @@ def test_two_hours_of_normal_work_raise_no_false_alarm(tmp_path: Path) -> None:
     s = run_scenario(load_scenario("no-false-alarm"), seed=1, log_dir=tmp_path)
     assert s["failsafes"] == [], f"want no failsafe, got {s['failsafes']}"
     assert s["link"]["acked"] == s["link"]["sent"] == 24, s["link"]
-    assert s["depth_err_max_m"] <= 0.01 and s["heading_err_max_deg"] <= 3.0, s
+    # The day's air pressure drifts (up to 1.5 hPa/h, drawn from the seed) and the depth sensor
+    # cannot tell air from water: the weather's share of the depth error comes on top of 1 cm.
+    assert s["depth_err_max_m"] <= 0.01 + s["weather"]["drift_m"], (s["weather"], s)
+    assert s["heading_err_max_deg"] <= 3.0, s
     assert s["loop_errors"] == []
 
 

@@ -195,6 +195,9 @@ def test_out_of_range_receivers_get_nothing() -> None:
 
 # --- SimNanomodem on the channel, byte level ------------------------------------------------------
 
+BYTE_S = 10 / 9600
+"""One byte on the modem's serial line: 8N1 at 9600 Bd, 1.0417 ms."""
+
 
 def make_modems(
     sound_speed_mps: float = 1500.0,
@@ -211,6 +214,8 @@ def make_modems(
 def test_ping_range_comes_from_the_true_distance_and_sound_speed(sound_speed_mps: float) -> None:
     clock, _, robot, _ = make_modems(sound_speed_mps)
     robot.write(b"$P000")
+    # 5 bytes in, then the 7-byte local ack out: 12 byte times.
+    clock.run_until(12 * BYTE_S)
     assert robot.read_available() == b"$P000\r\n"
     clock.run_until(5.0)
     # 50 m true distance; the modem reports time of flight in 31.25 us ticks.
@@ -223,10 +228,10 @@ def test_ping_range_comes_from_the_true_distance_and_sound_speed(sound_speed_mps
 def test_ping_without_answer_prints_timeout_4_s_after_the_packet_left() -> None:
     clock, _, robot, _ = make_modems()
     robot.write(b"$P009")
-    robot.read_available()
-    clock.run_until(0.105 + 3.999)
-    assert robot.read_available() == b"", "want nothing before 4 s"
-    clock.run_until(0.105 + 4.0)
+    sent_s = 5 * BYTE_S  # the ping leaves once its 5 bytes are in
+    clock.run_until(sent_s + 0.105 + 3.999)
+    assert robot.read_available() == b"$P009\r\n", "want nothing but the local ack before 4 s"
+    clock.run_until(sent_s + 0.105 + 4.0 + 5 * BYTE_S)  # then the 5 bytes of #TO CR LF
     got = robot.read_available()
     assert got == b"#TO\r\n", f"want #TO at 4.105 s, got {got!r}"
 
@@ -234,6 +239,7 @@ def test_ping_without_answer_prints_timeout_4_s_after_the_packet_left() -> None:
 def test_acked_unicast_delivers_payload_and_reports_range() -> None:
     clock, _, robot, surface = make_modems()
     robot.write(b"$M00004\r\n$#")
+    clock.run_until(20 * BYTE_S)  # 11 bytes in, 9 out
     assert robot.read_available() == b"$M00004\r\n"
     clock.run_until(6.0)
     assert surface.read_available() == b"#U04\r\n$#\r\n"
@@ -250,35 +256,50 @@ def test_remote_voltage_answer_is_a_broadcast_from_that_node() -> None:
     assert got == b"$V000\r\n#B00006V32768\r\n", f"got {got!r}"
 
 
-def test_status_and_address_commands() -> None:
-    _, _, robot, _ = make_modems()
+def test_status_and_address_commands_on_a_paced_line() -> None:
+    clock, _, robot, _ = make_modems()
     robot.supply_v = 7.5
     robot.write(b"$?")
     robot.write(b"$A042$?")
-    got = robot.read_available()
-    assert got == b"#A001V32768\r\n#A042\r\n#A042V32768\r\n", f"got {got!r}"
+    # 9 bytes in, one after the other; the answers queue on the line out: the first starts at 2
+    # byte times, and 13 + 7 + 13 bytes follow back to back, so the last is in at 35.
+    want = b"#A001V32768\r\n#A042\r\n#A042V32768\r\n"
+    clock.run_until(34.5 * BYTE_S)
+    early = robot.read_available()
+    assert early == want[:-1], f"want all but the last byte at 34.5 byte times, got {early!r}"
+    clock.run_until(35 * BYTE_S)
+    assert robot.read_available() == want[-1:], "want the last byte at 35 byte times"
+    assert robot.commands == [b"$?", b"$A042", b"$?"], f"got {robot.commands}"
 
 
-def test_command_must_complete_within_2_ms_of_its_first_byte() -> None:
+def test_command_timeout_is_a_gap_between_bytes_not_the_time_since_the_first() -> None:
     clock, _, robot, _ = make_modems()
-    robot.write(b"$B0")
-    clock.run_until(0.0015)
-    robot.write(b"2ok")
-    assert robot.read_available() == b"$B02\r\n", "want a command completed in 1.5 ms accepted"
+    # Written byte by byte, one every byte time, as a UART sends it: 6 bytes over 6.25 ms, far
+    # longer than 2 ms from the first byte, never 2 ms between two.
+    for i, b in enumerate(b"$B02ok"):
+        clock.run_until(i * BYTE_S)
+        robot.write(bytes([b]))
+    clock.run_until(12 * BYTE_S)
+    assert robot.read_available() == b"$B02\r\n", "want a command paced at 9600 Bd accepted"
     clock.run_until(2.0)
-    robot.write(b"$B0")
-    clock.run_until(2.0021)
+    robot.write(b"$B0")  # in at 2.0 + 3 byte times
+    last_in_s = 2.0 + 3 * BYTE_S
+    clock.run_until(last_in_s + 0.002 - 1e-6)
+    assert robot.read_available() == b"", "want no answer 2 ms after the last byte"
+    clock.run_until(last_in_s + 0.002 + 3 * BYTE_S)
     got = robot.read_available()
-    assert got == b"E\r\n", f"want E after 2 ms with the command incomplete, got {got!r}"
+    assert got == b"E\r\n", f"want E 2 ms after the last byte of an unfinished command, got {got!r}"
     robot.write(b"2ok")
+    clock.run_until(3.0)
     assert robot.read_available() == b"", "want the late tail ignored"
     assert robot.commands == [b"$B02ok"], f"got {robot.commands}"
 
 
 @pytest.mark.parametrize("bad", [b"$X", b"$B01", b"$B65", b"$P2x", b"$P256", b"$U300"])
 def test_malformed_commands_answer_error(bad: bytes) -> None:
-    _, _, robot, _ = make_modems()
+    clock, _, robot, _ = make_modems()
     robot.write(bad)
+    clock.run_until((len(bad) + 3) * BYTE_S)  # refused at its last byte; E CR LF is 3 bytes
     got = robot.read_available()
     assert got == b"E\r\n", f"{bad!r}: want E, got {got!r}"
 
@@ -286,10 +307,12 @@ def test_malformed_commands_answer_error(bad: bytes) -> None:
 def test_transmit_command_while_busy_answers_error() -> None:
     clock, _, robot, _ = make_modems()
     robot.write(b"$B02ok")
-    robot.write(b"$B02no")
+    robot.write(b"$B02no")  # in 6 byte times after the first, which is still in the water
+    clock.run_until(15 * BYTE_S)
     assert robot.read_available() == b"$B02\r\nE\r\n"
-    clock.run_until(0.34)
+    clock.run_until(6 * BYTE_S + 0.33)  # the first packet's air time is over
     robot.write(b"$B02ok")
+    clock.run_until(clock.now_s + 12 * BYTE_S)
     assert robot.read_available() == b"$B02\r\n", "want the modem free after 0.33 s air time"
 
 

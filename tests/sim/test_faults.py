@@ -581,11 +581,13 @@ def test_modem_garbage_interleaves_random_bytes_into_its_output() -> None:
     channel = AcousticChannel(np.random.default_rng(0), clock.schedule, clock.now)
     modem = SimNanomodem(7, channel, lambda: ROBOT_AT, clock.now, rng=np.random.default_rng(4))
     modem.write(b"$?")
+    clock.advance(0.1)  # the serial line takes its time: 2 bytes in, 15 out at 9600 Bd
     clean = modem.read_available()
     modem.inject_fault("garbage", clock.now_s, 1.0)
     outputs = []
     for _ in range(5):
         modem.write(b"$?")
+        clock.advance(0.1)
         outputs.append(modem.read_available())
     for out in outputs:
         rest = iter(out)
@@ -593,6 +595,7 @@ def test_modem_garbage_interleaves_random_bytes_into_its_output() -> None:
     assert sum(len(out) - len(clean) for out in outputs) >= 5, f"want extra bytes in {outputs}"
     clock.advance(1.0)
     modem.write(b"$?")
+    clock.advance(0.1)
     assert modem.read_available() == clean
 
 

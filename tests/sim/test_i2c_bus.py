@@ -1,4 +1,7 @@
-"""SimI2CBus: both bus surfaces (busio and smbus2), absent addresses, stats, before_access."""
+"""SimI2CBus: both bus surfaces (busio and smbus2), absent addresses, stats, before_access.
+
+tests/sim/test_i2c_surfaces.py covers every public method one by one, with the bytes on the wire.
+"""
 
 import errno
 
@@ -6,7 +9,7 @@ import pytest
 from adafruit_bus_device.i2c_device import I2CDevice
 from smbus2 import i2c_msg
 
-from hw_sim.i2c_bus import SimI2CBus
+from hw_sim.i2c_bus import I2C_GPIO, SimI2CBus
 
 
 class FakeRegisterDevice:
@@ -70,6 +73,13 @@ ABSENT_CALLS = {
     "read_byte_data": lambda bus: bus.read_byte_data(0x50, 1),
     "read_i2c_block_data": lambda bus: bus.read_i2c_block_data(0x50, 1, 4),
     "write_i2c_block_data": lambda bus: bus.write_i2c_block_data(0x50, 1, [2, 3]),
+    "write_quick": lambda bus: bus.write_quick(0x50),
+    "read_word_data": lambda bus: bus.read_word_data(0x50, 1),
+    "write_word_data": lambda bus: bus.write_word_data(0x50, 1, 0x0203),
+    "process_call": lambda bus: bus.process_call(0x50, 1, 0x0203),
+    "read_block_data": lambda bus: bus.read_block_data(0x50, 1),
+    "write_block_data": lambda bus: bus.write_block_data(0x50, 1, [2, 3]),
+    "block_process_call": lambda bus: bus.block_process_call(0x50, 1, [2, 3]),
 }
 
 
@@ -80,6 +90,15 @@ def test_absent_address_raises_remote_io_error(bus_and_chip, call) -> None:
         call(bus)
     assert info.value.errno == errno.EREMOTEIO, f"want errno EREMOTEIO, got {info.value.errno}"
     assert "0x50" in str(info.value) and "test-bus" in str(info.value), str(info.value)
+
+
+@pytest.mark.parametrize("call", ABSENT_CALLS.values(), ids=ABSENT_CALLS.keys())
+def test_absent_address_on_a_bit_banged_bus_is_enxio(call) -> None:
+    # i2c-algo-bit's bit_doAddress returns -ENXIO where i2c-bcm2835 returns -EREMOTEIO.
+    bus = SimI2CBus("gpio-bus", adapter=I2C_GPIO)
+    with pytest.raises(OSError) as info:
+        call(bus)
+    assert info.value.errno == errno.ENXIO, f"want errno ENXIO (6), got {info.value.errno}"
 
 
 def test_adafruit_probe_of_absent_device_fails_and_present_device_passes(bus_and_chip) -> None:
@@ -197,3 +216,15 @@ def test_device_returning_wrong_length_is_a_loud_error() -> None:
     with pytest.raises(RuntimeError, match="returned 2 bytes, asked for 3"):
         bus.readfrom_into(0x30, buf, start=1)
     assert len(buf) == 4, "the caller's buffer must not be resized"
+
+
+def test_one_transfer_to_several_chips_is_one_transaction_for_each() -> None:
+    calls = []
+    bus = SimI2CBus(before_access=lambda: calls.append(1))
+    first, second = FakeRegisterDevice(0x40), FakeRegisterDevice(0x41)
+    bus.attach(first)
+    bus.attach(second)
+    bus.i2c_rdwr(i2c_msg.write(0x40, [1]), i2c_msg.write(0x41, [2]), i2c_msg.write(0x40, [3]))
+    got = (bus.stats[0x40].transactions, bus.stats[0x41].transactions, len(calls))
+    assert got == (1, 1, 1), f"want one transaction per chip and one before_access, got {got}"
+    assert (first.writes, second.writes) == ([b"\x01", b"\x03"], [b"\x02"])

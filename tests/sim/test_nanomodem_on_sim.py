@@ -3,7 +3,7 @@
 The robot's SimNanomodem is bridged to a pty that the driver opens by path, exactly as on the robot;
 the surface modem is driven in-process. The loop runs on virtual time, but before jumping the clock
 it waits briefly (real time) for I/O, because the driver's reader thread delivers pty bytes in real
-time; a jump only happens when nothing is in flight.
+time; a jump only happens when nothing is in flight. Both modems' serial lines run at 9600 Bd.
 """
 
 import asyncio
@@ -37,6 +37,13 @@ from zodiaq_fw.errors import LinkError
 T = TypeVar("T")
 IO_GRACE_S = 0.02
 """Real time the loop waits for reader-thread / pty bytes before it jumps the virtual clock."""
+SHORT_JUMP_S = 0.01
+SHORT_GRACE_S = 0.005
+"""The wait before a jump of at most SHORT_JUMP_S (the serial line's byte times): a thread later
+than this costs a byte time or two of virtual time, not a timeout, and a paced reply of n bytes
+costs n x 5 ms of real time rather than n x 20 ms."""
+BYTE_S = 10 / 9600
+"""One byte on the modem's serial line: 8N1 at 9600 Bd, 1.0417 ms."""
 
 
 class _GraceSelector(selectors.DefaultSelector):
@@ -47,7 +54,8 @@ class _GraceSelector(selectors.DefaultSelector):
     def select(self, timeout: float | None = None) -> list[tuple[selectors.SelectorKey, int]]:
         if timeout is not None and timeout <= 0:
             return super().select(0)
-        ready = super().select(IO_GRACE_S)
+        grace_s = SHORT_GRACE_S if timeout is not None and timeout <= SHORT_JUMP_S else IO_GRACE_S
+        ready = super().select(grace_s)
         if ready:
             return ready
         if timeout is None:
@@ -184,7 +192,11 @@ def test_ping_gives_range_and_none_on_timeout() -> None:
             waited_s = pool.loop.time() - t0
         assert range_m is not None and abs(range_m - RANGE_M) < RANGE_TOL_M, f"got {range_m}"
         assert absent is None, f"want None for a silent node, got {absent}"
-        assert 4.105 <= waited_s < 4.2, f"want #TO 4 s after the 0.105 s ping, got {waited_s} s"
+        # "$P099" in (5 byte times), the 0.105 s ping, 4 s, then "#TO" CR LF out (5 byte times).
+        want_s = 4.105 + 10 * BYTE_S
+        assert want_s - 1e-9 <= waited_s < 4.2, (
+            f"want #TO 4 s after the 0.105 s ping, got {waited_s} s"
+        )
 
     run(main)
 
@@ -199,7 +211,10 @@ def test_malformed_command_gets_error_and_the_driver_carries_on() -> None:
             status = await pool.robot.status()
         assert unknown == Error(), f"want E for $X, got {unknown!r}"
         assert truncated == Error(), f"want E for a command cut short, got {truncated!r}"
-        assert 0.002 <= took_s < 0.01, f"want E ~2 ms after the first byte, got {took_s} s"
+        # "$B1" is in after 3 byte times; the modem gives up 2 ms after its last byte; "E" CR LF
+        # takes 3 byte times: 2 ms + 6 x 1.0417 ms = 8.25 ms (1.75 ms slack for the pty thread).
+        want_s = 0.002 + 6 * BYTE_S
+        assert want_s - 1e-9 <= took_s < 0.01, f"want E {want_s} s after the write, got {took_s} s"
         assert status.address == 1
 
     run(main)

@@ -1,4 +1,4 @@
-"""Tests of hw_sim.plant against design/model.md sections 1, 2, 4 and 6."""
+"""Tests of hw_sim.plant against docs/model.md sections 1, 2, 4 and 6."""
 
 from __future__ import annotations
 

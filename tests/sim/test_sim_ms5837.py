@@ -1,6 +1,6 @@
 """SimMS5837 against the datasheet: test vectors, PROM CRC-4, conversion timing, both models.
 
-The forward compensation and the CRC-4 are written here again from design/hardware.md section 3,
+The forward compensation and the CRC-4 are written here again from docs/hardware.md section 3,
 independently of hw_sim, so a mistake on one side does not hide on the other.
 """
 

@@ -62,6 +62,8 @@ LIMITS = CommandLimits(max_depth_m=10.0, cap=0.8, max_accel_mps2=0.5)
 ROBOT_STATUS = frames.Status(depth_m=1.02, heading_deg=90.0, mode=1, failsafes=0, supply_v=12.1)
 REPLY_DELAY_S = 0.2
 """The fake robot's processing time; also lets its modem finish the automatic 0.105 s ack."""
+BYTE_S = 10 / 9600
+"""One byte on a modem's serial line (8N1 at 9600 Bd), both ways: 1.0417 ms."""
 
 
 def run(main: Callable[[], Awaitable[T]]) -> T:
@@ -212,16 +214,19 @@ def test_a_command_gets_its_ack_status_and_range(tmp_path: Path) -> None:
     assert order.range_m is not None and abs(order.range_m - DISTANCE_M) < RANGE_TOL_M
     assert (order.attempts, order.transmissions) == (1, 1), "want 1 attempt on a clean channel"
     # 10-byte command 0.43 s + d/c, the robot's 0.2 s (its modem acks meanwhile), 19-byte reply
-    # 0.5425 s + d/c.
-    want_s = 0.43 + REPLY_DELAY_S + 0.5425 + 2 * DISTANCE_M / 1500.0
+    # 0.5425 s + d/c; and the serial lines at 9600 Bd: "$M00710" + 10 bytes (17) into the surface
+    # modem before the packet leaves, "#U10" + 10 + CR LF (16) out of the robot's before its
+    # driver has the frame, "$U00019" + 19 (26) into the robot's before the reply leaves, and
+    # "#U19" + 19 + CR LF (25) out of the surface modem: 84 bytes, 87.5 ms.
+    want_s = 0.43 + REPLY_DELAY_S + 0.5425 + 2 * DISTANCE_M / 1500.0 + (17 + 16 + 26 + 25) * BYTE_S
     elapsed = order.ended_s - order.submitted_s
     assert want_s <= elapsed < want_s + 0.01, f"want ~{want_s:.3f} s, got {elapsed}"
     assert robot.executed == [DepthCommand(1.5)], f"got {robot.executed}"
     assert (stats.submitted, stats.transmissions, stats.retries) == (1, 1, 0), f"got {stats}"
     line = order_line(order)
-    want = (
+    want = (  # the 1.279 s above, to 0.1 s
         "#1 depth 1.5 m: executed | depth 1.02 m heading 90.0 deg mode HOLD failsafes none "
-        "supply 12.1 V | range 14.2 m | 1 attempt, 1.2 s"
+        "supply 12.1 V | range 14.2 m | 1 attempt, 1.3 s"
     )
     assert line == want, f"want {want!r}, got {line!r}"
 
@@ -358,8 +363,13 @@ def test_no_robot_at_all_gives_up_on_modem_timeouts(tmp_path: Path) -> None:
     assert (order.reply, order.range_m, order.attempts) == (None, None, 2), f"got {order}"
     # Each attempt ends with the modem's #TO 4 s after its 0.405 s packet; the retry, after a
     # random pause of at most 1 s, first puts an unacknowledged copy in the water (0.455 s).
+    # Serial time at 9600 Bd: per acknowledged copy "$M00708" + 8 bytes (15) in before the packet
+    # leaves and "#TO" CR LF (5) out; the unacknowledged copy's 15 in and its "$U00708" CR LF
+    # (9) out before the driver waits out its air time: 2 * 20 + 24 = 64 bytes, 66.7 ms.
+    serial_s = (2 * (15 + 5) + 15 + 9) * BYTE_S
+    least_s = 2 * 4.405 + 0.455 + serial_s
     elapsed = order.ended_s - order.submitted_s
-    assert 2 * 4.405 + 0.455 <= elapsed < 2 * 4.405 + 0.455 + 1.01, f"got {elapsed}"
+    assert least_s <= elapsed < least_s + 1.01, f"got {elapsed}"
 
 
 def test_link_errors_count_as_failed_attempts(tmp_path: Path) -> None:
@@ -468,9 +478,14 @@ def test_one_shot_status_over_a_pty(tmp_path: Path, capsys: pytest.CaptureFixtur
     )
     match = want.fullmatch(out)
     assert match is not None, f"want one line matching {want.pattern!r}, got {out!r}"
-    # Real time: scheduling latency on this machine adds to the 14.2 m time of flight.
-    assert DISTANCE_M - RANGE_TOL_M < float(match[1]) < 3 * DISTANCE_M, f"got {match[1]} m"
-    assert 1.1 <= float(match[2]) < 3.0, f"want ~1.2 s for the exchange, got {match[2]} s"
+    # Real time: the loop's lag is not time of flight (the modem reports the channel's), so the
+    # range is the true 14.22 m to the modem's 0.047 m and the console's 0.1 m.
+    assert abs(float(match[1]) - DISTANCE_M) <= 0.3, f"want {DISTANCE_M:.2f} m, got {match[1]} m"
+    # At the least: the 8-byte command 0.405 s, the robot's 0.2 s, the 19-byte reply 0.5425 s,
+    # 2 d/c = 0.019 s, and 80 bytes at 9600 Bd = 0.083 s ("$M00708" + 8 = 15 in at the surface,
+    # "#U08" + 8 + CR LF = 14 out at the robot, "$U00019" + 19 = 26 in there, "#U19" + 19 +
+    # CR LF = 25 out at the surface): 1.250 s, printed 1.2; scheduling latency adds to it.
+    assert 1.2 <= float(match[2]) < 3.0, f"want ~1.25 s for the exchange, got {match[2]} s"
     assert err == "", f"want nothing on stderr, got {err!r}"
     assert robot.executed == [StatusCommand()], f"got {robot.executed}"
     assert stored == frames.make_seq(1, frames.MAX_ATTEMPTS - 1), f"want number 1, got {stored}"
@@ -534,3 +549,14 @@ def test_a_port_with_no_modem_behind_it_fails_with_one_line(
     want = f"zodiaq-fw surface: modem on {path} does not answer $? ("
     assert err.startswith(want) and err.count("\n") == 1, f"want {want!r}..., got {err!r}"
     assert SequenceStore(tmp_path / "surface.seq").load() == 0, "want no seq used"
+
+
+def test_emergency_is_one_broadcast_frame(tmp_path: Path) -> None:
+    async def main() -> tuple[object, ...]:
+        async with pool_of(tmp_path, robot=False) as pool, client_of(pool) as client:
+            order = await client.send(SurfaceCommand(), broadcast=True)
+            return order, client.stats
+
+    order, stats = run(main)
+    assert stats.broadcasts == 1 and order.transmissions == 1, f"got {stats}, {order}"
+    assert order.outcome is Outcome.UNKNOWN and order.attempts == 1, f"got {order}"

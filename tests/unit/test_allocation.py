@@ -1,4 +1,4 @@
-"""Prioritised, direction-preserving allocation and the pair-to-motor map (design/model.md 3-4)."""
+"""Prioritised, direction-preserving allocation and the pair-to-motor map (docs/model.md 3-4)."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""Angles, tilt from the accelerometer and tilt-compensated heading (design/model.md section 1)."""
+"""Angles, tilt from the accelerometer and tilt-compensated heading (docs/model.md section 1)."""
 
 import math
 

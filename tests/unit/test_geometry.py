@@ -1,4 +1,4 @@
-"""Dodecahedron face normals and the pair-mixing matrices against design/model.md sections 2-4."""
+"""Dodecahedron face normals and the pair-mixing matrices against docs/model.md sections 2-4."""
 
 import numpy as np
 import pytest

@@ -1,6 +1,6 @@
 """Wrench allocation: the paper's pair mixing with prioritised, direction-preserving saturation.
 
-design/model.md section 4. The allocator works on the six fictitious pair inputs Omega_k (rad/s,
+docs/model.md section 4. The allocator works on the six fictitious pair inputs Omega_k (rad/s,
 in the linear thrust model's units) with the box |Omega_k| <= cap speed, then maps each pair onto
 one real motor. Demands come as layers in priority order (depth, heading, planar): each layer gets
 the largest share alpha in [0, 1] of its own wrench that still fits beside the layers before it, so

@@ -1,6 +1,6 @@
 """Attitude from the IMU: tilt from the accelerometer, tilt-compensated magnetic heading, angles.
 
-Body frame per design/model.md section 1 (z_B up through M1, x_B the heading axis); R_bw =
+Body frame per docs/model.md section 1 (z_B up through M1, x_B the heading axis); R_bw =
 Rz(yaw) Ry(pitch) Rx(roll); compass heading_deg = (90 - yaw_deg) mod 360, clockwise from north.
 """
 

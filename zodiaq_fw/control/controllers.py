@@ -1,4 +1,4 @@
-"""Speed-limited cascade controllers for depth and heading (design/model.md section 5).
+"""Speed-limited cascade controllers for depth and heading (docs/model.md section 5).
 
 The thrust of this robot is weak (0.08 N, 0.0065 N m at the cap), so a linear PD law saturates at
 millimetre errors. Instead the position error sets a rate setpoint that respects what the robot

@@ -1,6 +1,6 @@
 """BNO055 IMU adapter over adafruit_bno055.BNO055_I2C: library init and mode, burst data reads.
 
-Datasheet parts used (summarised in design/hardware.md section 4): CHIP_ID 0x00 (0xA0), OPR_MODE
+Datasheet parts used (summarised in docs/hardware.md section 4): CHIP_ID 0x00 (0xA0), OPR_MODE
 0x3D (AMG 0x07, NDOF_FMC_OFF 0x0B, NDOF 0x0C), CALIB_STAT 0x35, and the data block 0x08..0x1F
 (accel, mag, gyro, euler; little-endian int16), which is contiguous so one transaction reads it.
 UNIT_SEL 0x3B stays at its power-on default (m/s^2, dps, degrees), which the scales here assume.

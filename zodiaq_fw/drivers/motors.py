@@ -1,6 +1,6 @@
 """The 12 DC motors: three Adafruit DC Motor HATs (PCA9685 + 2 x TB6612) via adafruit_motorkit.
 
-Datasheet / library parts used (summarised in design/hardware.md sections 1 and 5): HAT addresses
+Datasheet / library parts used (summarised in docs/hardware.md sections 1 and 5): HAT addresses
 0x60..0x62, MotorKit channels 1..4 per HAT, ``DCMotor.throttle`` semantics (0 = brake, sign =
 direction, duty = int(0xFFFF |t|) at 12-bit resolution). This module is the last line of the
 throttle cap: whatever asks, no motor is commanded beyond it.
@@ -23,7 +23,7 @@ log = logging.getLogger(__name__)
 
 HAT_ADDRESSES = (0x60, 0x61, 0x62)
 CHANNELS_PER_HAT = 4
-# PCA9685 registers (datasheet 7.3; design/hardware.md section 5).
+# PCA9685 registers (datasheet 7.3; docs/hardware.md section 5).
 _MODE1 = 0x00
 _LED0 = 0x06  # LEDn_ON_L..LEDn_OFF_H at 0x06 + 4n
 _PRE_SCALE = 0xFE

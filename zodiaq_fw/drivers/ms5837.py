@@ -1,6 +1,6 @@
 """MS5837-30BA / MS5837-02BA pressure and temperature sensor driver over the smbus2 surface.
 
-Datasheet parts used (summarised in design/hardware.md section 3): the command set (reset 0x1E,
+Datasheet parts used (summarised in docs/hardware.md section 3): the command set (reset 0x1E,
 PROM read 0xA0 + 2i, convert D1/D2 per OSR, ADC read 0x00), the PROM CRC-4, the product version
 in PROM word 0, and the first- and second-order compensation of both models.
 

@@ -1,6 +1,6 @@
 """SHT31 (SHT3x-DIS) temperature / humidity adapter over adafruit_sht31d.SHT31D (leak watch).
 
-Datasheet parts used (summarised in design/hardware.md section 6): single shot, high
+Datasheet parts used (summarised in docs/hardware.md section 6): single shot, high
 repeatability, no clock stretching (command 0x2400, >= 15.5 ms conversion, 6-byte answer with a
 CRC-8 per word), soft reset 0x30A2. The library does the protocol and the CRC; this adapter pins
 the mode and translates its errors.

@@ -306,7 +306,7 @@ class StopCommand(_NoArgs):
 
 @dataclass(frozen=True)
 class SurfaceCommand(_NoArgs):
-    """Climb to the surface holding heading."""
+    """Climb to the surface (depth control only: the heading is left free)."""
 
     ID: ClassVar[CommandId] = CommandId.SURFACE
 

@@ -233,6 +233,11 @@ class Dispatcher:
             return True
         return False
 
+    def give_up(self, order: Order, now_s: float) -> None:
+        """No more attempts for order (an emergency broadcast goes once): UNKNOWN if still live."""
+        if order.outcome.live:
+            self._end(order, Outcome.UNKNOWN, now_s)
+
     def set_aside(self, order: Order) -> None:
         """The sender stopped attempting a live order for a more urgent one."""
         if order.outcome.live and order.number is not None and order.transmissions:

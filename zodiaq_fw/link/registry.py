@@ -163,7 +163,7 @@ ENTRIES: tuple[Entry, ...] = (
         group="planar",
     ),
     Entry("stop", StopCommand, "motors off (IDLE)", group="mode"),
-    Entry("surface", SurfaceCommand, "climb to the surface holding heading", group="mode"),
+    Entry("surface", SurfaceCommand, "climb to the surface (depth control only)", group="mode"),
     Entry(
         "motors",
         MotorsCommand,

@@ -207,10 +207,9 @@ class SurfaceClient:
             self.stats.retries += 1
         if order.broadcast:
             await self._transmit_broadcast(order)
-            got = await self._await_reply(order, self.timer.timeout_s)
-            if not got:
-                d.attempt_failed(order, self._now())
-                self._notify(order)  # a broadcast is sent once: it ends UNKNOWN unless answered
+            if not await self._await_reply(order, self.timer.timeout_s):
+                d.give_up(order, self._now())  # one frame: UNKNOWN unless a robot answered
+                self._notify(order)
             return
         if self._paired(order):
             await self._transmit(order, acknowledged=False)
