@@ -1,5 +1,5 @@
 # An attacker modem in the water replays every frame it heard, then sends 1,000 forged frames and
-# 1,000 random payloads, one after another, each taking its air time (about 20 min of jamming).
+# 1,000 random payloads, one after another, each taking its air time (about 23 min of jamming).
 # Nothing it sends may be accepted and the robot keeps holding. The operator polls every 5 min,
 # but the jammed water carries none of it: after 10 min without a new authenticated frame the
 # link-loss failsafe surfaces the robot (safety.link_loss_s). Once the attacker stops, the
