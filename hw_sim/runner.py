@@ -169,10 +169,6 @@ class SurfaceStation:
     orders: list[tuple[TimedCommand, Order]] = field(default_factory=list)
     scheduled: int = 0
 
-    @property
-    def client_robot_address(self) -> int:
-        return self.client.robot_address
-
     async def operate(self, commands: tuple[TimedCommand, ...], origin_s: float) -> None:
         """Queue each command at its time, as an operator typing at the console would."""
         loop = asyncio.get_running_loop()
@@ -534,8 +530,8 @@ def link_summary(
     # or executed one of the operator's command numbers more than once (a successful replay).
     foreign = sum(1 for f in executed if f not in operator_frames)
     twice = sum(len(seqs) - 1 for seqs in executed_seqs.values())
-    orders = [(c, o) for c, o in station.orders]
-    robot = channel.stats.airtime_by_sender.get(station.client_robot_address, 0.0)
+    orders = station.orders
+    robot = channel.stats.airtime_by_sender.get(station.client.robot_address, 0.0)
     return {
         "sent": len(orders),
         "unfinished": station.scheduled - len(orders),  # cut off by the scenario's end
@@ -592,7 +588,7 @@ def link_summary(
 def _sender_name(station: SurfaceStation, address: int) -> str:
     if address == station.modem.address:
         return "surface"
-    if address == station.client_robot_address:
+    if address == station.client.robot_address:
         return "robot"
     if address == ATTACKER_ADDRESS:
         return "attacker"

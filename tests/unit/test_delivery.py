@@ -19,6 +19,7 @@ from zodiaq_fw.link.commands import (
     ZeroDepthCommand,
 )
 from zodiaq_fw.link.delivery import (
+    ATTEMPTS_PER_NUMBER,
     MAX_TIMEOUT_S,
     MIN_TIMEOUT_S,
     Dispatcher,
@@ -112,13 +113,18 @@ def test_urgent_arrival_preempts_a_command_being_retried() -> None:
     assert depth.awaiting_settlement and d.next_order() is clear
 
 
-def test_a_set_aside_command_not_executed_is_resent_under_a_new_number() -> None:
-    d = Dispatcher(16)
+def depth_set_aside_for_clear(d: Dispatcher) -> tuple[Order, Order, int]:
+    """depth sent once as number 1, then set aside for clear, sent as number 2 (its seq)."""
     depth = submit(d, DepthCommand(1.5))
     send_once(d, depth, 1)
     clear = submit(d, ClearCommand())
     d.set_aside(depth)
-    clear_seq = send_once(d, clear, 2)
+    return depth, clear, send_once(d, clear, 2)
+
+
+def test_a_set_aside_command_not_executed_is_resent_under_a_new_number() -> None:
+    d = Dispatcher(16)
+    depth, clear, clear_seq = depth_set_aside_for_clear(d)
     # The reply to clear (number 2) knows number 1 and says it was not executed.
     changed = d.on_reply(reply(clear_seq, executed=0b0, known=1), 5.0)
     assert clear in changed and depth in changed
@@ -132,11 +138,7 @@ def test_a_set_aside_command_not_executed_is_resent_under_a_new_number() -> None
 
 def test_a_set_aside_command_that_was_executed_ends_executed() -> None:
     d = Dispatcher(16)
-    depth = submit(d, DepthCommand(1.5))
-    send_once(d, depth, 1)
-    clear = submit(d, ClearCommand())
-    d.set_aside(depth)
-    clear_seq = send_once(d, clear, 2)
+    depth, _, clear_seq = depth_set_aside_for_clear(d)
     d.on_reply(reply(clear_seq, executed=0b1, known=1), 5.0)
     assert depth.outcome is Outcome.EXECUTED and depth.settled_by == 2
 
@@ -195,7 +197,7 @@ def test_a_late_reply_to_an_earlier_attempt_ends_the_command() -> None:
 
 
 def test_attempts_own_two_attempt_numbers_each_and_fill_the_field() -> None:
-    d = Dispatcher(frames.MAX_ATTEMPTS)
+    d = Dispatcher(ATTEMPTS_PER_NUMBER)
     stop = submit(d, StopCommand())
     d.begin(stop, 1)
     copies, lasts = [], []
@@ -205,7 +207,7 @@ def test_attempts_own_two_attempt_numbers_each_and_fill_the_field() -> None:
             copies.append(frames.split_seq(d.take_attempt(stop, copy=True))[1])
         lasts.append(frames.split_seq(d.take_attempt(stop))[1])
         d.attempt_failed(stop, 1.0)
-    assert stop.attempts == frames.MAX_ATTEMPTS // 2 == 16
+    assert stop.attempts == ATTEMPTS_PER_NUMBER == 16
     assert lasts == list(range(1, frames.MAX_ATTEMPTS, 2)), f"got {lasts}"
     assert copies == list(range(2, frames.MAX_ATTEMPTS, 4)), f"got {copies}"
     assert stop.outcome is Outcome.UNKNOWN

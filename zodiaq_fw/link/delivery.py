@@ -53,6 +53,9 @@ class Outcome(Enum):
         return self in (Outcome.QUEUED, Outcome.SENDING)
 
 
+# Attempts one command number holds: each takes two attempt numbers (Dispatcher.start_attempt).
+ATTEMPTS_PER_NUMBER = frames.MAX_ATTEMPTS // 2
+
 # Priority classes, highest first.
 _URGENT, _NORMAL, _POLL = 0, 1, 2
 
@@ -70,7 +73,6 @@ class Order:
     submitted_s: float
     internal: bool = False  # a status poll the console made up to settle an UNKNOWN
     outcome: Outcome = Outcome.QUEUED
-    number: int | None = None  # link command number in use
     numbers: list[int] = field(default_factory=list)  # every number it was sent under
     next_attempt: int = 0  # attempt number of the next transmission under `number`
     attempts: int = 0  # console attempts (an urgent pair is one)
@@ -93,6 +95,11 @@ class Order:
         return _POLL if isinstance(self.command, StatusCommand) else _NORMAL
 
     @property
+    def number(self) -> int | None:
+        """The link command number in use (the latest it was given)."""
+        return self.numbers[-1] if self.numbers else None
+
+    @property
     def reason(self) -> NakReason | None:
         return None if self.reply is None else self.reply.reason
 
@@ -101,8 +108,8 @@ class Dispatcher:
     """The queue of orders and their state machine (see the module docstring)."""
 
     def __init__(self, max_attempts: int) -> None:
-        if not 1 <= max_attempts <= frames.MAX_ATTEMPTS:
-            raise ValueError(f"max attempts {max_attempts} outside 1..{frames.MAX_ATTEMPTS}")
+        if not 1 <= max_attempts <= ATTEMPTS_PER_NUMBER:
+            raise ValueError(f"max attempts {max_attempts} outside 1..{ATTEMPTS_PER_NUMBER}")
         self.max_attempts = max_attempts
         self.orders: list[Order] = []  # every order, in submission order
         self._by_number: dict[int, Order] = {}
@@ -151,13 +158,11 @@ class Dispatcher:
         return [o for o in self.orders if o.outcome.live]
 
     def unsettled(self) -> list[Order]:
-        """Orders whose execution is not known: UNKNOWN ones and those awaiting settlement."""
+        """Orders waiting for a reply's history: UNKNOWN ones and those set aside."""
         return [
             o
-            for o in self.orders
-            if o.numbers
-            and o.executed is None
-            and (o.outcome is Outcome.UNKNOWN or o.awaiting_settlement)
+            for o in self._unknown_execution()
+            if o.outcome is Outcome.UNKNOWN or o.awaiting_settlement
         ]
 
     def _unknown_execution(self) -> list[Order]:
@@ -189,13 +194,13 @@ class Dispatcher:
 
     def attempts_left(self, order: Order) -> int:
         """Console attempts order may still make under its number."""
-        return min(self.max_attempts, _attempt_cap(order)) - order.attempts_here
+        return self.max_attempts - order.attempts_here
 
     def begin(self, order: Order, number: int) -> None:
         """order is sent from now on under the new command number `number`."""
         if number <= self._highest_sent:
             raise ValueError(f"number {number} is not above {self._highest_sent} already sent")
-        order.number, order.next_attempt, order.attempts_here = number, 0, 0
+        order.next_attempt, order.attempts_here = 0, 0
         order.numbers.append(number)
         self._by_number[number] = order
         self._highest_sent = number
@@ -215,11 +220,12 @@ class Dispatcher:
         """The seq of order's next frame: the pair's first copy, or else the attempt's last."""
         if not copy and order.next_attempt % 2 == 0:
             order.next_attempt += 1
-        if order.number is None or order.next_attempt >= frames.MAX_ATTEMPTS:
+        number = order.number
+        if number is None or order.next_attempt >= frames.MAX_ATTEMPTS:
             raise ValueError(f"order {order.ticket}: no attempt number left under its number")
         if not order.outcome.live:
             raise ValueError(f"order {order.ticket} is {order.outcome.value}: nothing to send")
-        seq = frames.make_seq(order.number, order.next_attempt)
+        seq = frames.make_seq(number, order.next_attempt)
         order.next_attempt += 1
         order.transmissions += 1
         order.outcome = Outcome.SENDING
@@ -282,11 +288,6 @@ class Dispatcher:
         order.ended_s = now_s
         if outcome is not Outcome.UNKNOWN:
             order.awaiting_settlement = False
-
-
-def _attempt_cap(order: Order) -> int:
-    """Attempts one command number holds (two attempt numbers each, start_attempt)."""
-    return frames.MAX_ATTEMPTS // 2
 
 
 def _executed_before(reply: frames.Reply, reply_number: int, numbers: list[int]) -> bool | None:

@@ -31,12 +31,12 @@ from zodiaq_fw.errors import LinkError
 from zodiaq_fw.link import frames, registry
 from zodiaq_fw.link.auth import KEY_LEN
 from zodiaq_fw.link.commands import Command, StatusCommand, SurfaceCommand
-from zodiaq_fw.link.delivery import Dispatcher, Order, Outcome, RetryTimer
+from zodiaq_fw.link.delivery import ATTEMPTS_PER_NUMBER, Dispatcher, Order, Outcome, RetryTimer
 from zodiaq_fw.link.keyfile import SequenceStore
 
 _log = logging.getLogger(__name__)
 
-DEFAULT_RETRIES = 15  # 16 attempts: every attempt number a command number holds
+DEFAULT_RETRIES = ATTEMPTS_PER_NUMBER - 1  # 15: every attempt a command number holds
 RANGE_WARN_FRACTION = 0.8  # warn when the robot is this far out of the configured range
 BROADCAST_AFTER_UNACKED = 2  # surface goes out as a broadcast after this many unacked attempts
 # Attempts go as pairs of copies (one lost packet then costs no 4 s modem timeout) once the
@@ -83,8 +83,8 @@ class SurfaceClient:
             raise ValueError(f"robot address {robot_address} outside 0..{ADDRESS_MAX}")
         if len(key) != KEY_LEN:
             raise ValueError(f"link key is {len(key)} bytes, want {KEY_LEN}")
-        if not 0 <= retries < frames.MAX_ATTEMPTS:
-            raise ValueError(f"retries {retries} outside 0..{frames.MAX_ATTEMPTS - 1}")
+        if not 0 <= retries < ATTEMPTS_PER_NUMBER:
+            raise ValueError(f"retries {retries} outside 0..{ATTEMPTS_PER_NUMBER - 1}")
         self._modem = modem
         self._robot = robot_address
         self._key = key
@@ -96,7 +96,6 @@ class SurfaceClient:
         self.timer = RetryTimer()
         self.stats = ClientStats()
         self.sent_frames: list[bytes] = []  # every frame this client put in the water
-        self.last_range_m: float | None = None
         self._changed = asyncio.Event()  # a reply, a submission or an ending: look again
         self._acked: tuple[int, float] | None = None  # (seq, time) of the latest modem ack
         # After an acknowledged frame the robot's reply is on its way: transmitting before it
@@ -238,10 +237,8 @@ class SurfaceClient:
             await self._transmit_broadcast(order)
             if await self._await_reply(order, self.timer.timeout_s):
                 return
-        if d.preempted(order):
-            d.set_aside(order)
-            return
-        await self._pause(order, self.timer.pause_s(order.fails, self._rng))
+        # The random pause before the retry; a more urgent order cuts it short (and sets it aside).
+        await self._await_reply(order, self.timer.pause_s(order.fails, self._rng))
 
     def _paired(self, order: Order) -> bool:
         """Whether this attempt goes as a pair of copies: urgent, retried, or a lossy link."""
@@ -266,7 +263,7 @@ class SurfaceClient:
         if range_m is not None:
             self._acked = (seq, self._now())
             self._quiet_until_s = self._now() + min(self.timer.timeout_s, REPLY_DUE_S)
-            order.range_m = self.last_range_m = range_m
+            order.range_m = range_m
         return range_m
 
     async def _transmit_broadcast(self, order: Order) -> None:
@@ -298,10 +295,6 @@ class SurfaceClient:
         if order.outcome.live and self.dispatcher.preempted(order):
             self.dispatcher.set_aside(order)
         return not order.outcome.live
-
-    async def _pause(self, order: Order, pause_s: float) -> None:
-        """The random pause before a retry; a more urgent order cuts it short."""
-        await self._await_reply(order, pause_s)
 
     def _new_number(self) -> int:
         number = frames.split_seq(self._seq_store.load())[0] + 1
