@@ -20,9 +20,8 @@ from zodiaq_fw.link import frames
 from zodiaq_fw.link.commands import CommandId
 
 # Between two transmissions: the modem's local ack and scheduling slack (s); the command's own
-# bytes take their serial time on top (10 bits per byte at 9600 Bd).
+# bytes take their serial time on top.
 _GUARD_S = 0.06
-_BYTE_S = 10 / 9600
 
 
 @dataclass
@@ -79,6 +78,6 @@ class Attacker:
                 self.modem.write(command)
                 self.modem.read_available()  # its local acks are of no interest
                 self.sent.append(frame)
-                serial_s = len(command) * _BYTE_S
+                serial_s = len(command) * self.modem.byte_time_s
                 await asyncio.sleep(serial_s + packet_air_time_s("unicast", len(frame)) + _GUARD_S)
             self.done_s = asyncio.get_running_loop().time()

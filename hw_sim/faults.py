@@ -44,7 +44,6 @@ import heapq
 import itertools
 import math
 import os
-import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Literal, Protocol, cast, get_args
@@ -52,6 +51,7 @@ from typing import Literal, Protocol, cast, get_args
 import numpy as np
 
 from hw_sim.i2c_bus import SimI2CDevice
+from hw_sim.vtime import wall_sleep
 
 FaultKind = Literal["nack", "stuck", "garbage", "gone", "reset", "hang"]
 FAULT_KINDS: tuple[str, ...] = get_args(FaultKind)
@@ -197,7 +197,7 @@ class FaultyChip:
         for fault in self.timeline.faults:
             if fault.kind == "hang" and fault.active(now) and fault not in self._hung:
                 self._hung.add(fault)
-                time.sleep(fault.duration_s)  # wall time, on purpose (module docstring)
+                wall_sleep(fault.duration_s)  # wall time, on purpose (module docstring)
         return now
 
     def _silent(self, fault: Fault, now_s: float) -> bool:

@@ -26,7 +26,7 @@ import numpy as np
 from hw_sim.acoustic import AcousticChannel
 from hw_sim.attacker import Attacker
 from hw_sim.modem import SimNanomodem
-from hw_sim.plant import FACE_NORMALS_B, PlantParams
+from hw_sim.plant import FACE_NORMALS_B, G_MPS2, PlantParams
 from hw_sim.pty_bridge import PtyBridge, open_pty_modem
 from hw_sim.scenario import SHIPPED_CONFIG, Scenario, TimedAttack, TimedCommand
 from hw_sim.summary import Records, summarize
@@ -476,7 +476,7 @@ def run_scenario(
         "air_pressure_hpa": round(plant.surface_pressure_pa / 100.0, 2),
         "drift_hpa_per_h": round(plant.pressure_drift_pa_per_h / 100.0, 3),
         # how far the weather alone moves a depth reading over the run, m of water
-        "drift_m": round(abs(drift_pa) / (plant.water_density_kgm3 * 9.80665), 4),
+        "drift_m": round(abs(drift_pa) / (plant.water_density_kgm3 * G_MPS2), 4),
     }
     summary["restarts"] = len(run.daemons) - 1
     summary["loop_errors"] = loop_errors

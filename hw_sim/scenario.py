@@ -39,6 +39,7 @@ from zodiaq_fw.link.commands import (
     validate,
 )
 from zodiaq_fw.link.registry import command_from_mapping, field_problem
+from zodiaq_fw.tools.surface_client import DEFAULT_RETRIES
 
 SHIPPED_CONFIG = Path(__file__).resolve().parent.parent / "config" / "zodiaq.yaml"
 """The firmware config a scenario is checked against unless told otherwise."""
@@ -47,7 +48,7 @@ MAX_DURATION_S = 86_400.0
 """Longest scenario (s): a day of simulated time is minutes of wall time."""
 SEED_MAX = 2**32 - 1
 MAX_ATTACK_COUNT = 100_000
-MAX_RETRIES = 15  # 16 attempts: every attempt number one command number holds (frames.py)
+MAX_RETRIES = DEFAULT_RETRIES  # every attempt one command number holds (link/delivery.py)
 MAX_START_DEPTH_M = 100.0
 MAX_RATE_PER_MIN = 100.0
 """Fastest humidity (%RH/min) or temperature (C/min) rise of a leak or heat event."""
@@ -88,7 +89,7 @@ class LinkParams:
     loss: float = 0.0  # probability a packet is lost
     corrupt: float = 0.0  # probability each byte of a delivered packet is corrupted
     range_m: float | None = None  # beyond this, packets are lost
-    retries: int = 15  # the console's retries of a command without reply (at most 15)
+    retries: int = DEFAULT_RETRIES  # the console's retries of a command without reply
 
 
 @dataclass(frozen=True)

@@ -19,8 +19,8 @@ watchdog (a thread on the wall clock, zodiaq_fw/watchdog.py) need the real ones.
 a VirtualTimeLoop, `time.sleep` and every other module global bound to it become a guard: on the
 thread running the loop, a sleep on the wall clock raises WallClockSleepError naming the caller
 and fails the run on exit, even if the caller swallowed the error; on any other thread it sleeps
-as before. Callers in WALL_CLOCK_SLEEPERS sleep on purpose and pass. References the guard cannot
-see (closures, default arguments, class attributes, C code) are not covered.
+as before. The simulator's deliberate wall-clock blocking calls wall_sleep instead. References
+the guard cannot see (closures, default arguments, class attributes, C code) are not covered.
 """
 
 from __future__ import annotations
@@ -168,15 +168,16 @@ BLINKA_MODULES = frozenset(
     }
 )
 
-# Callers ("module:qualified function name") that sleep on the wall clock on the loop's thread on
-# purpose. Nothing else may.
-WALL_CLOCK_SLEEPERS = frozenset(
-    {
-        # The `hang` fault: a chip holding SCL low blocks its caller, here the loop itself, for
-        # wall time, so that only the wall-clock watchdog can notice (hw_sim/faults.py).
-        "hw_sim.faults:FaultyChip._check_answers",
-    }
-)
+
+def wall_sleep(seconds: float) -> None:
+    """Block for seconds of WALL time, on purpose, even in a simulated run (no guard).
+
+    For the simulator's own deliberate blocking, e.g. the `hang` fault: a chip holding SCL low
+    blocks its caller, the loop itself, so only the wall-clock watchdog can notice. A function of
+    its own, so the sweeps, which swap the real time.sleep by identity, leave it alone.
+    """
+    _WALL["sleep"](seconds)
+
 
 _KEPT_VIOLATIONS = 10  # messages kept per run; the rest are counted
 _STACK_FRAMES = 8  # innermost frames quoted in a message
@@ -201,16 +202,13 @@ class WallClockSleepError(RuntimeError):
 class _SleepGuard:
     """Records and refuses wall-clock sleeps on one thread (the loop's) during a simulated run."""
 
-    def __init__(self, thread_id: int, allowed: frozenset[str]) -> None:
+    def __init__(self, thread_id: int) -> None:
         self.thread_id = thread_id
-        self.allowed = allowed
         self.violations: list[str] = []
         self.count = 0
 
     def check(self, frame: types.FrameType, seconds: object) -> None:
         caller = f"{frame.f_globals.get('__name__', '?')}:{frame.f_code.co_qualname}"
-        if caller in self.allowed:
-            return
         stack = "".join(traceback.format_list(traceback.extract_stack(frame, _STACK_FRAMES)))
         message = (
             f"wall-clock sleep in a simulated run: time.sleep({seconds!r}) called by {caller} "
@@ -243,13 +241,11 @@ def _guarded_sleep(seconds: float) -> None:
 class _VendorClock:
     """The swaps of one vendor_sleeps_on block, and how to undo them."""
 
-    def __init__(
-        self, loop: asyncio.AbstractEventLoop, extra: Sequence[str], allowed: frozenset[str]
-    ) -> None:
+    def __init__(self, loop: asyncio.AbstractEventLoop, extra: Sequence[str]) -> None:
         self.stand_in = _LoopTime(loop)
         self.extra = extra
         virtual = isinstance(loop, VirtualTimeLoop)
-        self.guard = _SleepGuard(threading.get_ident(), allowed) if virtual else None
+        self.guard = _SleepGuard(threading.get_ident()) if virtual else None
         self.late_imports = _LateImports(self)
         self._swaps: list[tuple[dict[str, Any], str, object, object]] = []
         # id of each object this block swaps in -> the real thing it stands for
@@ -363,19 +359,18 @@ class _SwapAfterExec(importlib.abc.Loader):
 def vendor_sleeps_on(
     loop: asyncio.AbstractEventLoop,
     modules: Iterable[str] = (),
-    allowed: Iterable[str] = WALL_CLOCK_SLEEPERS,
 ) -> Iterator[None]:
     """Within the block, vendor code and `modules` (with submodules) run on the loop's clock.
 
     Enter it on the thread that runs the loop. On a VirtualTimeLoop the block also guards against
     wall-clock sleeps on that thread (module docstring): if any happened, the block raises
     WallClockSleepError on exit (chained to the block's own exception, if it raised one), with
-    the first one's message. `allowed`: the callers that may sleep on the wall clock.
+    the first one's message. Deliberate wall-clock blocking calls wall_sleep.
     """
     global _active
     if _active is not None:
         raise RuntimeError("vendor_sleeps_on: already active; one simulated run at a time")
-    clock = _VendorClock(loop, tuple(modules), frozenset(allowed))
+    clock = _VendorClock(loop, tuple(modules))
     _active = clock
     try:
         clock.install()

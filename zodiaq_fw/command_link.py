@@ -246,9 +246,15 @@ class CommandLink:
     async def _poll_health(self) -> None:
         while True:
             try:
-                self.supply_v = (await self.modem.status()).supply_v
+                own = await self.modem.status()
             except LinkError as err:
                 self.modem_problem = str(err)
             else:
-                self.modem_problem = ""
+                self.supply_v = own.supply_v
+                # A swapped or re-configured modem answers $? but hears no unicast for us.
+                self.modem_problem = (
+                    ""
+                    if own.address == self._robot
+                    else f"modem address {own.address:03d}, want {self._robot:03d}"
+                )
             await asyncio.sleep(RETRY_POLL_S if self.modem_problem else HEALTH_POLL_S)

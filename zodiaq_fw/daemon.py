@@ -73,6 +73,9 @@ RETRY_S = 0.2
 # fault is ridden through, a brown-out is set up again within a tenth of a second of answering.
 HAT_RETRY_S = 0.1
 HAT_LOST_S = 1.0
+# The modem is DEGRADED from its first failed `$?` poll and LOST once it has failed this long (s):
+# a few polls (command_link.RETRY_POLL_S apart) after the ack timeout of the first.
+MODEM_LOST_S = 3.0
 # Hull temperature and humidity older than this are not used by the safety rules (s).
 ENV_MAX_AGE_S = 10.0
 # The file in the state directory that says a dive is in progress (removed on a clean stop).
@@ -176,6 +179,7 @@ class Daemon:
         self._health = {part: PartHealth() for part in PARTS}
         for part in HAT_PARTS:
             self._health[part].lost_after_s = HAT_LOST_S
+        self._health["modem"].lost_after_s = MODEM_LOST_S
         self._loop_stalled = False
         self._unclean_start = False
         self._dive_marked = False
@@ -447,6 +451,8 @@ class Daemon:
         return await self.imu.mode_ok()
 
     async def _read_env(self, failures: int) -> str:
+        if failures >= RECOVER_AFTER:
+            await self.env.start()  # a stuck or freshly reset SHT31: set it up again
         temp_c, rh_pct = await self.env.read()
         reason = self.estimator.add_env(temp_c, rh_pct, asyncio.get_running_loop().time())
         self._env_new = not reason
@@ -669,9 +675,7 @@ class Daemon:
             "health_bno055": h["bno055"].code(now, now - max(e.imu_valid_s, since) >= lost_s),
             "health_sht31": h["sht31"].code(now, now - env_t > ENV_MAX_AGE_S),
             **{f"health_{part}": h[part].code(now) for part in HAT_PARTS},
-            "health_modem": None
-            if self.link is None
-            else h["modem"].code(now, bool(self.link.problem)),
+            "health_modem": None if self.link is None else h["modem"].code(now),
         }
         return row
 

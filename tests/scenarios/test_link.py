@@ -39,6 +39,8 @@ def test_lossy_link_every_command_executed_once(seed: int) -> None:
     n = len(load_scenario("lossy-link").commands)
     assert link["sent"] == n, f"want {n} sent, got {link}"
     _operator_kept_command(link)
+    # No attacker and no jam: nothing needs superseding, every command is carried out.
+    assert [e["outcome"] for e in link["exchanges"]] == ["executed"] * n, link["exchanges"]
     # The square path's bars still hold over the lossy link.
     assert s["depth_err_max_m"] <= 0.01 and s["heading_err_max_deg"] <= 3.0, s
     assert s["max_throttle"] <= 0.8 + 1e-9
@@ -88,7 +90,8 @@ def test_attacker_gets_nothing_accepted() -> None:
     assert link["attacker_accepted"] == 0, link
     # The attack reached the robot: most of its frames arrived intact (the rest collided with
     # the operator's retries through the jam) and were dropped silently, unanswered.
-    assert link["rejected"] + link["stale"] >= 0.8 * link["attacker_sent"], link
+    # Seeds 1..3 drop 1,744..1,751 of 2,012 (86.7..87.0 %); the rest collided on the way.
+    assert link["rejected"] + link["stale"] >= 0.85 * link["attacker_sent"], link
     assert link["answered_retries"] + link["executed"] <= link["transmissions"], link
     # Only the operator's commands were executed, each once; the robot kept holding until the
     # jamming cut it off from the operator for link_loss_s, then it surfaced.

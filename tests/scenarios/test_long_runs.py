@@ -21,6 +21,9 @@ def test_two_hours_of_normal_work_raise_no_false_alarm(tmp_path: Path) -> None:
     assert s["link"]["acked"] == s["link"]["sent"] == 24, s["link"]
     # The day's air pressure drifts (up to 1.5 hPa/h, drawn from the seed) and the depth sensor
     # cannot tell air from water: the weather's share of the depth error comes on top of 1 cm.
+    # The allowance is the runner's figure: check it against the weather's own limit too
+    # (1.5 hPa/h for two hours is 3 hPa, 3.1 cm of fresh water).
+    assert s["weather"]["drift_m"] <= 300.0 / (997.0 * 9.80665), s["weather"]
     assert s["depth_err_max_m"] <= 0.01 + s["weather"]["drift_m"], (s["weather"], s)
     assert s["heading_err_max_deg"] <= 3.0, s
     assert s["loop_errors"] == []

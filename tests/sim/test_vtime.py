@@ -21,11 +21,11 @@ from hw_sim import faults
 from hw_sim.runner import SimRunError, run_scenario
 from hw_sim.scenario import load_scenario
 from hw_sim.vtime import (
-    WALL_CLOCK_SLEEPERS,
     VirtualTimeLoop,
     WallClockSleepError,
     is_vendor_module,
     vendor_sleeps_on,
+    wall_sleep,
 )
 from hw_sim.world import SimWorld
 
@@ -329,7 +329,7 @@ def nap_on_the_wall_clock() -> None:
     time.sleep(0)
 
 
-def test_only_the_loop_thread_and_no_allowed_caller_is_refused(loop: VirtualTimeLoop) -> None:
+def test_only_the_loop_thread_is_refused_and_wall_sleep_passes(loop: VirtualTimeLoop) -> None:
     other_thread: list[BaseException | None] = []
 
     def in_a_thread() -> None:
@@ -339,22 +339,21 @@ def test_only_the_loop_thread_and_no_allowed_caller_is_refused(loop: VirtualTime
         except BaseException as err:  # noqa: BLE001 - reported below
             other_thread.append(err)
 
-    caller = f"{__name__}:nap_on_the_wall_clock"
-    with vendor_sleeps_on(loop, allowed={caller}):
-        nap_on_the_wall_clock()  # allowed on the loop's thread: sleeps for real
+    with vendor_sleeps_on(loop):
+        start_s = REAL["monotonic"]()
+        wall_sleep(0.01)  # deliberate, on the loop's thread: really blocks, no error
+        assert REAL["monotonic"]() - start_s >= 0.01
         worker = threading.Thread(target=in_a_thread)
         worker.start()
         worker.join()
     assert other_thread == [None], f"want a thread of its own left to sleep, got {other_thread}"
+    caller = f"{__name__}:nap_on_the_wall_clock"
     with pytest.raises(WallClockSleepError, match=rf"{caller} "), vendor_sleeps_on(loop):
         nap_on_the_wall_clock()
 
 
-def test_the_hang_fault_is_the_allowed_wall_clock_sleeper() -> None:
-    # The allow-list names a function by module and qualified name; a rename must show here.
-    (caller,) = WALL_CLOCK_SLEEPERS
-    module, _, qualname = caller.partition(":")
-    assert (module, qualname) == (faults.__name__, faults.FaultyChip._check_answers.__qualname__)
+def test_the_hang_fault_blocks_through_wall_sleep() -> None:
+    assert faults.wall_sleep is wall_sleep, "the hang fault must not call time.sleep itself"
 
 
 def test_no_guard_on_a_wall_clock_loop() -> None:

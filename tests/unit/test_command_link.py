@@ -54,6 +54,7 @@ class FakeModem:
 
     def __init__(self) -> None:
         self.up = True
+        self.address = ROBOT  # what `$?` reports
         self.sent: list[tuple[float, float, int, bytes]] = []
         self.queue: asyncio.Queue[Received] = asyncio.Queue()
 
@@ -67,7 +68,7 @@ class FakeModem:
         return self.queue
 
     async def status(self) -> ModemStatus:
-        return ModemStatus(ROBOT, 12.0)
+        return ModemStatus(self.address, 12.0)
 
     async def unicast(self, addr: int, payload: bytes) -> None:
         loop = asyncio.get_running_loop()
@@ -363,3 +364,27 @@ def test_a_newer_reply_replaces_a_held_one_and_replies_never_overlap(store: Sequ
     assert replies[0].history.executed_number(2, 1), "2's reply tells that 1 ran"
     (_, first_end_s, _, _), (second_start_s, _, _, _) = modem.sent
     assert second_start_s >= first_end_s, f"overlap: {first_end_s} > {second_start_s}"
+
+
+def test_a_modem_that_answers_with_another_address_is_a_problem(store: SequenceStore) -> None:
+    modem = FakeModem()
+    link = make_link(store, [], modem)
+    seen: list[str] = []
+    loop = VirtualTimeLoop()
+
+    async def main() -> None:
+        task = asyncio.create_task(link.run())
+        await asyncio.sleep(2.0)
+        seen.append(link.problem)
+        modem.address = ROBOT + 2  # swapped, or set up with another address, in mid-run
+        await asyncio.sleep(2.0)
+        seen.append(link.problem)
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+
+    try:
+        loop.run_until_complete(main())
+    finally:
+        loop.close()
+    assert seen == ["", f"modem address {ROBOT + 2:03d}, want {ROBOT:03d}"], seen

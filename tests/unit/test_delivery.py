@@ -236,3 +236,24 @@ def test_retry_pauses_are_random_and_grow() -> None:
     late = [RetryTimer.pause_s(4, rng) for _ in range(200)]
     assert len(set(early)) > 150, "want jitter, not a fixed pause"
     assert max(early) <= 0.5 and max(late) > 2.0
+
+
+def test_an_unknown_the_robot_no_longer_remembers_is_forgotten_not_polled_for() -> None:
+    d = Dispatcher(1)
+    depth = submit(d, DepthCommand(1.5))
+    send_once(d, depth, 1)
+    d.attempt_failed(depth, 10.0)
+    assert d.unsettled() == [depth]
+    poll = submit(d, StatusCommand())
+    # The robot restarted meanwhile: its reply to number 2 knows nothing before it, ever.
+    d.on_reply(reply(send_once(d, poll, 2), known=0), 20.0)
+    assert depth.outcome is Outcome.UNKNOWN and depth.executed is None
+    assert d.unsettled() == [], "no reply can settle it: no more polls for it"
+
+
+def test_a_set_aside_command_the_robot_cannot_report_on_ends_unknown() -> None:
+    d = Dispatcher(16)
+    depth, _, clear_seq = depth_set_aside_for_clear(d)
+    d.on_reply(reply(clear_seq, known=0), 5.0)  # restarted: number 1 is beyond its record
+    assert depth.outcome is Outcome.UNKNOWN and not depth.awaiting_settlement
+    assert d.next_order() is None and d.unsettled() == []

@@ -87,6 +87,7 @@ class Order:
     ended_s: float | None = None
     settled_by: int | None = None  # ticket of the order whose reply's history settled it
     awaiting_settlement: bool = False  # preempted after transmitting: did its number execute?
+    settle_hopeless: bool = False  # the robot keeps no record of its numbers any more
 
     @property
     def priority(self) -> int:
@@ -166,8 +167,10 @@ class Dispatcher:
         ]
 
     def _unknown_execution(self) -> list[Order]:
-        """Transmitted orders whose execution is not known yet, whatever their outcome."""
-        return [o for o in self.orders if o.numbers and o.executed is None]
+        """Transmitted orders whose execution is not known yet (and may still be learnt)."""
+        return [
+            o for o in self.orders if o.numbers and o.executed is None and not o.settle_hopeless
+        ]
 
     # --- sender side ------------------------------------------------------------------------------
 
@@ -268,6 +271,12 @@ class Dispatcher:
                 continue
             verdict = _executed_before(reply, number, other.numbers)
             if verdict is None:
+                # Only a reply to a number of ours, about an order no longer being sent, can
+                # show that the robot's record has moved past it for good.
+                waiting = other.outcome is Outcome.UNKNOWN or other.awaiting_settlement
+                if own is not None and waiting and _beyond_record(reply, number, other.numbers):
+                    self._forget(other, now_s)
+                    changed.append(other)
                 continue
             witness = self._by_number.get(number)
             other.executed = verdict
@@ -283,11 +292,26 @@ class Dispatcher:
             changed.append(other)
         return changed
 
+    def _forget(self, order: Order, now_s: float) -> None:
+        """No reply can ever settle order (the robot's record has moved past its numbers, or
+        it restarted): it stays UNKNOWN for good, and no poll is made for it."""
+        order.settle_hopeless = True
+        if order.outcome.live:
+            self._end(order, Outcome.UNKNOWN, now_s)
+        order.awaiting_settlement = False
+
     def _end(self, order: Order, outcome: Outcome, now_s: float) -> None:
         order.outcome = outcome
         order.ended_s = now_s
         if outcome is not Outcome.UNKNOWN:
             order.awaiting_settlement = False
+
+
+def _beyond_record(reply: frames.Reply, reply_number: int, numbers: list[int]) -> bool:
+    """Whether every one of numbers is older than the robot's record in reply (it only moves on:
+    the window is the 8 numbers below the reply's, less after a restart)."""
+    oldest_known = reply_number - reply.history.known
+    return all(n < oldest_known for n in numbers)
 
 
 def _executed_before(reply: frames.Reply, reply_number: int, numbers: list[int]) -> bool | None:

@@ -265,13 +265,10 @@ def decode_reply(frame: bytes, key: bytes, robot_address: int) -> Reply:
     )
     if heading_raw >= 36000 and heading_raw != _UNKNOWN:
         raise FrameError(f"reply frame seq {seq}: heading {heading_raw} not below 36000")
-    executed, known = _HISTORY.unpack(frame[status_end:-TAG_LEN])
-    if known > HISTORY_DEPTH:
-        raise FrameError(f"reply frame seq {seq}: history known {known} above {HISTORY_DEPTH}")
-    if executed >> known:
-        raise FrameError(
-            f"reply frame seq {seq}: history mask {executed:#04x} has bits beyond known {known}"
-        )
+    try:
+        history = History(*_HISTORY.unpack(frame[status_end:-TAG_LEN]))
+    except ValueError as err:  # History checks the window itself
+        raise FrameError(f"reply frame seq {seq}: {err}") from None
     status = Status(
         depth_m=None if depth_raw == _UNKNOWN else depth_raw / 1000,
         heading_deg=None if heading_raw == _UNKNOWN else heading_raw / 100,
@@ -284,5 +281,5 @@ def decode_reply(frame: bytes, key: bytes, robot_address: int) -> Reply:
         ack=reason is None,
         reason=reason,
         status=status,
-        history=History(executed, known),
+        history=history,
     )
