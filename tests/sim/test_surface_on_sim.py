@@ -44,7 +44,7 @@ from zodiaq_fw.link.commands import (
     SurfaceCommand,
     validate,
 )
-from zodiaq_fw.link.delivery import INITIAL_TIMEOUT_S, Order, Outcome
+from zodiaq_fw.link.delivery import INITIAL_TIMEOUT_S, Order, Outcome, RetryTimer
 from zodiaq_fw.link.keyfile import SequenceStore
 from zodiaq_fw.tools.surface import surface_main
 from zodiaq_fw.tools.surface_client import SurfaceClient, order_line
@@ -367,9 +367,11 @@ def test_no_robot_at_all_gives_up_on_modem_timeouts(tmp_path: Path) -> None:
     # leaves and "#TO" CR LF (5) out; the unacknowledged copy's 15 in and its "$U00708" CR LF
     # (9) out before the driver waits out its air time: 2 * 20 + 24 = 64 bytes, 66.7 ms.
     serial_s = (2 * (15 + 5) + 15 + 9) * BYTE_S
-    least_s = 2 * 4.405 + 0.455 + serial_s
+    # The pause is the client's seeded draw (client_of: random.Random(7)), after one failure.
+    pause_s = RetryTimer.pause_s(1, random.Random(7))
+    want_s = 2 * 4.405 + 0.455 + serial_s + pause_s
     elapsed = order.ended_s - order.submitted_s
-    assert least_s <= elapsed < least_s + 1.01, f"got {elapsed}"
+    assert want_s <= elapsed < want_s + 0.01, f"want ~{want_s:.3f} s, got {elapsed}"
 
 
 def test_link_errors_count_as_failed_attempts(tmp_path: Path) -> None:
