@@ -18,6 +18,7 @@ import pytest
 from hw_sim.plant import FACE_NORMALS_B, PlantParams
 from hw_sim.runner import run_scenario
 from hw_sim.scenario import load_scenario
+from tests.scenarios.runs import RUNS_DIR
 
 SEEDS = (1, 2, 3, 4, 5)
 CAP = 0.8
@@ -25,7 +26,7 @@ CAP = 0.8
 
 @cache
 def summary(name: str, seed: int) -> dict:
-    return run_scenario(load_scenario(name), seed=seed, log_dir=Path("/tmp/zodiaq-test-runs"))
+    return run_scenario(load_scenario(name), seed=seed, log_dir=RUNS_DIR)
 
 
 def test_as_built_robots_differ_from_the_model_and_from_each_other() -> None:

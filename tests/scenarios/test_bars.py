@@ -14,6 +14,7 @@ import pytest
 
 from hw_sim.runner import run_scenario
 from hw_sim.scenario import load_scenario
+from tests.scenarios.runs import RUNS_DIR
 from zodiaq_fw.logs import read_telemetry
 
 SEEDS = (1, 2, 3, 4, 5)
@@ -21,7 +22,7 @@ CAP = 0.8
 
 
 @cache
-def summary(name: str, seed: int, tmp: str = "/tmp/zodiaq-test-runs") -> dict:
+def summary(name: str, seed: int, tmp: Path = RUNS_DIR) -> dict:
     return run_scenario(load_scenario(name), seed=seed, log_dir=Path(tmp))
 
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import dataclasses
 from functools import cache
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -20,6 +19,7 @@ import pytest
 
 from hw_sim.runner import run_scenario
 from hw_sim.scenario import load_scenario
+from tests.scenarios.runs import RUNS_DIR
 from zodiaq_fw.logs import read_telemetry
 
 SEEDS = (1, 2, 3, 4, 5)
@@ -36,7 +36,7 @@ def summary(name: str, seed: int, old_traffic: bool = False) -> dict[str, Any]:
     config = {**FIFTY_HZ, **(OLD_TRAFFIC if old_traffic else {})}
     suffix = "-50hz-old" if old_traffic else "-50hz"
     scn = dataclasses.replace(scn, name=scn.name + suffix, config_overrides=config)
-    return run_scenario(scn, seed=seed, log_dir=Path("/tmp/zodiaq-test-runs"))
+    return run_scenario(scn, seed=seed, log_dir=RUNS_DIR)
 
 
 def fits_50_hz(s: dict[str, Any]) -> None:

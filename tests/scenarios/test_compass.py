@@ -17,6 +17,7 @@ import pytest
 
 from hw_sim.runner import run_scenario
 from hw_sim.scenario import Scenario, TimedSignal, load_scenario
+from tests.scenarios.runs import RUNS_DIR
 from zodiaq_fw.link.commands import CalibrateCommand
 from zodiaq_fw.logs import read_telemetry
 
@@ -34,7 +35,7 @@ def without_calibration(scn: Scenario) -> Scenario:
 def summary(calibrated: bool, seed: int) -> dict:
     scn = load_scenario("compass-square")
     scn = scn if calibrated else without_calibration(scn)
-    return run_scenario(scn, seed=seed, log_dir=Path("/tmp/zodiaq-test-runs"))
+    return run_scenario(scn, seed=seed, log_dir=RUNS_DIR)
 
 
 def square_heading_err_deg(s: dict) -> float:

@@ -19,6 +19,7 @@ from adafruit_motorkit import MotorKit
 from hw_sim.runner import SimRunError, run_scenario
 from hw_sim.scenario import load_scenario
 from hw_sim.world import SimWorld
+from tests.scenarios.runs import RUNS_DIR
 from zodiaq_fw.config import SafetyConfig
 from zodiaq_fw.logs import read_telemetry
 
@@ -30,7 +31,7 @@ LOW_THROTTLE = 0.45  # motors at the surface: the bounded upward push, far below
 
 
 @cache
-def summary(name: str, seed: int, tmp: str = "/tmp/zodiaq-test-runs") -> dict:
+def summary(name: str, seed: int, tmp: Path = RUNS_DIR) -> dict:
     return run_scenario(load_scenario(name), seed=seed, log_dir=Path(tmp))
 
 

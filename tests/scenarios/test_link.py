@@ -10,6 +10,7 @@ import pytest
 
 from hw_sim.runner import run_scenario
 from hw_sim.scenario import load_scenario
+from tests.scenarios.runs import RUNS_DIR
 from zodiaq_fw.logs import read_telemetry
 
 SEEDS = (1, 2, 3, 4, 5)
@@ -17,7 +18,7 @@ SEEDS = (1, 2, 3, 4, 5)
 
 @cache
 def summary(name: str, seed: int) -> dict:
-    return run_scenario(load_scenario(name), seed=seed, log_dir=Path("/tmp/zodiaq-test-runs"))
+    return run_scenario(load_scenario(name), seed=seed, log_dir=RUNS_DIR)
 
 
 def _operator_kept_command(link: dict) -> None:

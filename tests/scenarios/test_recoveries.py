@@ -21,6 +21,7 @@ import pytest
 
 from hw_sim.runner import run_scenario
 from hw_sim.scenario import parse_scenario
+from tests.scenarios.runs import RUNS_DIR
 from zodiaq_fw.logs import read_telemetry
 
 TOLERANCE_M = 0.02
@@ -55,7 +56,7 @@ PUSH_THEN_DEPTH = {  # a new depth setpoint after the push: the window ends with
 def run(name: str, seed: int) -> dict[str, Any]:
     body = {"two-pushes": UP_THEN_DOWN, "push-then-depth": PUSH_THEN_DEPTH}[name]
     scn = parse_scenario(body, f"{name}.yaml")
-    return run_scenario(scn, seed=seed, log_dir=Path("/tmp/zodiaq-test-runs/recoveries"))
+    return run_scenario(scn, seed=seed, log_dir=RUNS_DIR / "recoveries")
 
 
 def recompute(log_path: str, body: dict[str, Any]) -> list[dict[str, Any]]:

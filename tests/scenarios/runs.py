@@ -1,0 +1,15 @@
+"""Where the scenario tests write their runs: one directory per checkout, so two checkouts (a
+worktree beside main) testing at once do not overwrite each other's logs."""
+
+from __future__ import annotations
+
+import hashlib
+import tempfile
+from pathlib import Path
+
+_CHECKOUT = Path(__file__).resolve().parents[2]
+RUNS_DIR = (
+    Path(tempfile.gettempdir())
+    / "zodiaq-test-runs"
+    / hashlib.sha1(str(_CHECKOUT).encode()).hexdigest()[:10]
+)
