@@ -15,9 +15,13 @@ scheduling between steps, and firmware callbacks scheduled outside tasks (the mo
 stream polling, a few per second). The meter's wrappers leave a fraction of a microsecond per
 wrapped call in the firmware's figure, and cost the run's wall time a few per cent.
 
-Ticks are calls of the tick observer (every control tick of every metered daemon); thread hops
-are calls through platform.worker: on the robot each is one run_in_executor round trip to the bus
-thread.
+The simulated bus worker's own mechanics (hw_sim/bus_worker.py: its lock, the held clock, the
+wait for wire time) are the simulator's too; the job it runs (the driver's call) is firmware. On
+the robot that round trip is a hop to the bus thread (zodiaq_fw/hal.py ThreadBusWorker), whose
+cost to the loop is not the simulator's: it is counted as thread hops (calls through
+platform.worker), and the benchmark measures what one costs on this machine.
+
+Ticks are calls of the tick observer (every control tick of every metered daemon).
 """
 
 from __future__ import annotations
@@ -54,13 +58,14 @@ class _TimedCoroutine(Coroutine[Any, Any, Any]):
     def __init__(self, inner: Coroutine[Any, Any, Any], meter: TickMeter) -> None:
         self._inner = inner
         self._meter = meter
+        self.in_worker = False  # inside the simulated bus worker's call: its steps are simulator
         self.__qualname__ = getattr(inner, "__qualname__", type(inner).__qualname__)
 
     def send(self, value: Any) -> Any:
-        return self._meter._step(self._inner.send, value)
+        return self._meter._step(self, self._inner.send, value)
 
     def throw(self, *exc: Any) -> Any:
-        return self._meter._step(self._inner.throw, *exc)
+        return self._meter._step(self, self._inner.throw, *exc)
 
     def close(self) -> None:
         self._inner.close()
@@ -70,15 +75,35 @@ class _TimedCoroutine(Coroutine[Any, Any, Any]):
 
 
 class _CountingWorker:
-    """platform.worker, counting the calls through it (thread hops on the robot)."""
+    """platform.worker, counting the calls through it (thread hops on the robot) and timing its
+    own mechanics as the simulator's, the job it runs as firmware."""
 
     def __init__(self, inner: BusWorker, meter: TickMeter) -> None:
         self._inner = inner
         self._meter = meter
 
-    def call(self, fn: Callable[..., T], *args: Any) -> Coroutine[Any, Any, T]:
-        self._meter.hops += 1
-        return self._inner.call(fn, *args)  # the inner worker's coroutine: no extra await
+    async def call(self, fn: Callable[..., T], *args: Any) -> T:
+        meter = self._meter
+        meter.hops += 1
+        task = asyncio.current_task()
+        timed = task.get_coro() if task is not None else None
+        if not isinstance(timed, _TimedCoroutine):  # not a firmware task: nothing to time
+            return await self._inner.call(fn, *args)
+
+        def job(*job_args: Any) -> T:
+            meter._close_simulator()
+            try:
+                return fn(*job_args)
+            finally:
+                meter._open_simulator()
+
+        timed.in_worker = True
+        meter._open_simulator()
+        try:
+            return await self._inner.call(job, *args)
+        finally:
+            meter._close_simulator()
+            timed.in_worker = False
 
     def close(self) -> None:
         self._inner.close()
@@ -94,6 +119,7 @@ class TickMeter:
         self.hops = 0
         self._in_firmware = False
         self._in_simulator = False
+        self._simulator_since: float | None = None  # an open simulator stretch of a step
 
     @property
     def firmware_us_per_tick(self) -> float:
@@ -154,12 +180,27 @@ class TickMeter:
             coro = _TimedCoroutine(coro, self)
         return asyncio.Task(coro, loop=loop, **kwargs)
 
-    def _step(self, resume: Callable[..., T], *args: Any) -> T:
+    def _step(self, coro: _TimedCoroutine, resume: Callable[..., T], *args: Any) -> T:
         # Steps never nest (the loop runs one at a time), so a flag is enough.
         self._in_firmware = True
         start = perf_counter()
+        if coro.in_worker:  # resumed inside the simulated bus worker
+            self._open_simulator()
         try:
             return resume(*args)
         finally:
+            self._close_simulator()
             self.step_s += perf_counter() - start
             self._in_firmware = False
+
+    def _open_simulator(self) -> None:
+        """From now until _close_simulator, the step's time is the simulator's."""
+        if self._in_firmware and self._simulator_since is None:
+            self._in_simulator = True
+            self._simulator_since = perf_counter()
+
+    def _close_simulator(self) -> None:
+        if self._simulator_since is not None:
+            self.simulator_s += perf_counter() - self._simulator_since
+            self._simulator_since = None
+            self._in_simulator = False

@@ -27,6 +27,11 @@ from hw_sim.modem import SimNanomodem
 from hw_sim.plant import G_MPS2, MOTOR_COUNT, Plant, PlantParams
 
 HAT_ADDRESSES = (0x60, 0x61, 0x62)
+# A chip access sees the physics at most this old (s). The motors' burst of register writes (one
+# transaction each, ~0.3 ms apart on the wire) then costs one integration step, not one each:
+# 2.5 ms (half an integration step) of a throttle change is far inside the flagella's lag, of
+# motion 0.1 mm.
+STALE_MAX_S = 2.5e-3
 FAULT_DEVICES = ("ms5837", "bno055", "sht31", "hat0", "hat1", "hat2", "modem")
 """Device names for ``SimWorld.inject_fault``; hat0..hat2 are the HATs at 0x60..0x62."""
 TRUTH_COLUMNS = (
@@ -124,7 +129,8 @@ class SimWorld:
             raise ValueError(f"fault device {device!r} is not one of {', '.join(FAULT_DEVICES)}")
 
     def step(self) -> None:
-        """Bring the physics to the current time (called before every bus transaction).
+        """Bring the physics to the current time, within STALE_MAX_S (called before every bus
+        transaction).
 
         Chip fault edges on the way (power lost, data frozen) take effect at their own times.
         """
@@ -135,7 +141,8 @@ class SimWorld:
             for f in self._faulty.values():
                 f.catch_up(edge_s)
             self._next_edge_s = self._earliest_edge()
-        self.plant.advance_to(now_s)
+        if now_s - self.plant.t_s >= STALE_MAX_S:
+            self.plant.advance_to(now_s)
 
     def _earliest_edge(self) -> float:
         # Cached by step(): every bus transaction steps the world, and faults are rare.

@@ -728,7 +728,7 @@ class Daemon:
             "health_ms5837": h["ms5837"].code(now, now - max(e.depth_valid_s, since) >= lost_s),
             "health_bno055": h["bno055"].code(now, now - max(e.imu_valid_s, since) >= lost_s),
             "health_sht31": h["sht31"].code(now, now - env_t > ENV_MAX_AGE_S),
-            **{f"health_{part}": h[part].code(now) for part in HAT_PARTS},
+            **{column: h[part].code(now) for part, column in _HAT_HEALTH_COLUMNS},
             "health_modem": None if self.link is None else h["modem"].code(now),
         }
         return row
@@ -761,7 +761,8 @@ class Daemon:
             "rh_pct": env.rh_pct if env else None,
             "failsafes": self.helm.safety.mask,
             "fs_action": self.helm.safety.action.name,
-            "driven_mask": sum(bit for bit, t in zip(_MOTOR_BITS, driven) if math.isfinite(t)),
+            # t == t: not NaN (the cache holds NaN where a write failed, else a finite throttle)
+            "driven_mask": sum([bit for bit, t in zip(_MOTOR_BITS, driven) if t == t]),
             "tick_late_ms": 1000.0 * late_s,
             **self._health_row(now),
         }
@@ -780,6 +781,7 @@ class Daemon:
 # Telemetry names and driven_mask bits of motors 1..12, made once rather than every tick.
 _THROTTLE_COLUMNS = tuple(f"thr_{i}" for i in range(1, N_MOTORS + 1))
 _MOTOR_BITS = tuple(1 << i for i in range(N_MOTORS))
+_HAT_HEALTH_COLUMNS = tuple((part, f"health_{part}") for part in HAT_PARTS)
 
 # DIRECT and BLIND do not need an estimate; this stands in while the sensors have not answered.
 _NO_ESTIMATE = Estimate(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, depth_ok=False, heading_ok=False)

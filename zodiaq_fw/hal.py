@@ -12,9 +12,10 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
+import queue
+import threading
 import time
 from collections.abc import Callable, Mapping
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, TypeVar
@@ -41,16 +42,58 @@ class BusWorker(Protocol):
 
 
 class ThreadBusWorker:
-    """Runs blocking bus calls in one dedicated thread, in order."""
+    """Runs blocking calls in one dedicated thread, in order (FIFO), each result handed back to
+    the caller's event loop.
+
+    A queue and call_soon_threadsafe rather than run_in_executor: the loop's side of a round trip
+    then costs about half the CPU (26 against 50 us on the CI machine, hw_sim/benchmark.py), and
+    the bus worker makes several a tick. A job once queued runs even if its caller is cancelled
+    (the motors' last write, then their stop, still reach the HATs in order).
+    """
 
     def __init__(self, name: str) -> None:
-        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix=name)
+        self._jobs: queue.SimpleQueue[_Job | None] = queue.SimpleQueue()
+        self._thread = threading.Thread(target=self._serve, name=name, daemon=True)
+        self._thread.start()
 
     async def call(self, fn: Callable[..., T], *args: Any) -> T:
-        return await asyncio.get_running_loop().run_in_executor(self._executor, fn, *args)
+        loop = asyncio.get_running_loop()
+        future: asyncio.Future[T] = loop.create_future()
+        self._jobs.put((loop, future, fn, args))
+        return await future
 
     def close(self) -> None:
-        self._executor.shutdown(wait=True)
+        """Run what is queued, then stop the thread (idempotent)."""
+        if self._thread.is_alive():
+            self._jobs.put(None)
+            self._thread.join()
+
+    def _serve(self) -> None:
+        while (job := self._jobs.get()) is not None:
+            loop, future, fn, args = job
+            result: Any = None
+            error: BaseException | None = None
+            try:
+                result = fn(*args)
+            except BaseException as err:  # the caller's to handle, not this thread's end
+                error = err
+            try:
+                loop.call_soon_threadsafe(_settle, future, result, error)
+            except RuntimeError:  # the loop closed while the job ran: nobody is waiting
+                pass
+
+
+_Job = tuple[asyncio.AbstractEventLoop, "asyncio.Future[Any]", Callable[..., Any], tuple[Any, ...]]
+
+
+def _settle(future: asyncio.Future[Any], result: Any, error: BaseException | None) -> None:
+    """In the loop: a worker job's outcome to its caller (unless the caller gave up waiting)."""
+    if future.cancelled():
+        return
+    if error is None:
+        future.set_result(result)
+    else:
+        future.set_exception(error)
 
 
 class InlineBusWorker:
@@ -156,7 +199,9 @@ class DepthSensor:
 
     async def _collect(self, start_next: Callable[[], None]) -> int:
         """The conversion in flight (waited for if it is not done), and the next one started."""
-        await asyncio.sleep(max(0.0, self._converted_at_s - self._loop_s()))
+        wait_s = self._converted_at_s - self._loop_s()
+        if wait_s > 0.0:  # usually done: a read period is longer than a conversion
+            await asyncio.sleep(wait_s)
         value = await self._worker.call(_collect_and_start, self.driver.read_adc, start_next)
         self._converted_at_s = self._loop_s() + self.driver.conversion_time_s
         return value

@@ -90,6 +90,22 @@ _RUN_DIR_NAME = re.compile(r"(\d{8}-\d{6})(?:-(\d+))?")  # as run_log_dir names 
 _QUOTED_CHARS = re.compile(r'["\r\n]').search  # with the delimiter, what csv.writer quotes
 
 
+# A telemetry row's cell types and their %-format specs ("": an empty cell; unlisted types go
+# cell by cell through _format_cell, as do rows of a shape past the cap on templates kept).
+_CELL_SPECS: dict[type, str] = {
+    float: ".6g",
+    np.float64: ".6g",
+    np.float32: ".6g",
+    int: "d",
+    bool: "d",
+    np.int64: "d",
+    str: "s",
+    type(None): "",
+}
+_MAX_TEMPLATES = 64
+_NO_TEMPLATE = ""
+
+
 def _format_cell(value: float | str | None) -> str:
     """One CSV cell: empty for missing (None or NaN), 6 significant digits for reals."""
     # Exact types first (a row is mostly floats): the numbers ABCs below cost ~1 us a check.
@@ -313,6 +329,7 @@ class TelemetryLog(_Log):
         self._row_text = io.StringIO()
         self._writer = csv.writer(self._row_text, lineterminator="\n")
         self._empty_row = [""] * len(columns)
+        self._templates: dict[tuple[tuple[str, ...], tuple[type, ...]], str] = {}
         self._pending: list[bytes] = []
         header = self._csv_line(columns)
         self._adopt(_PartedFile(self._path, header, max_file_bytes, sync, on_rotate), self._pending)
@@ -343,6 +360,56 @@ class TelemetryLog(_Log):
         """
         if self._file.closed:
             raise ValueError(f"telemetry log {self._path} is closed")
+        line = self._fast_line(now_s, row)
+        self._pending.append(line if line is not None else self._csv_line(self._cells(now_s, row)))
+        self._rows_written += 1
+        if self._next_flush_s is None or now_s >= self._next_flush_s:
+            self._next_flush_s = now_s + self._flush_s
+            self.flush()
+
+    def _fast_line(self, now_s: float, row: Mapping[str, Any]) -> bytes | None:
+        """The row as one %-format of the mapping, the format made once per row shape (its keys
+        and their value types: a tick's rows all have the same few); None where a cell needs
+        _cells (NaN, a string csv.writer would quote, a type the shapes do not know)."""
+        shape = (tuple(row), tuple(map(type, row.values())))
+        template = self._templates.get(shape)
+        if template is None:
+            template = self._template(shape)
+        if template is _NO_TEMPLATE:
+            return None
+        if "t_s" not in row:
+            row = {**row, "t_s": now_s}
+        text = template % row
+        # "nan": a NaN cell (empty in the CSV); the comma count and quote check: a string cell
+        # csv.writer would quote. Both rare: then the cell by cell path.
+        if "nan" in text or text.count(",") != len(self._columns) - 1 or _QUOTED_CHARS(text):
+            return None
+        return f"{text}\n".encode()
+
+    def _template(self, shape: tuple[tuple[str, ...], tuple[type, ...]]) -> str:
+        keys, kinds = shape
+        unknown = [name for name in keys if name not in self._index]
+        if unknown:
+            raise ValueError(
+                f"telemetry log {self._path}: unknown column(s) {', '.join(map(repr, unknown))}"
+            )
+        specs = dict(zip(keys, map(_CELL_SPECS.get, kinds)))
+        specs.setdefault("t_s", "f")
+        if specs["t_s"] in ("f", ".6g", "d"):
+            specs["t_s"] = ".3f"
+        if len(self._templates) >= _MAX_TEMPLATES or None in specs.values():
+            template = _NO_TEMPLATE
+        else:
+            cells = [
+                "" if specs.get(name, "") == "" else f"%({name}){specs[name]}"
+                for name in self._columns
+            ]
+            template = ",".join(cells)
+        self._templates[shape] = template
+        return template
+
+    def _cells(self, now_s: float, row: Mapping[str, Any]) -> list[str]:
+        """The row's cells one by one (the general path)."""
         index = self._index
         cells = self._empty_row.copy()
         for key, value in row.items():
@@ -352,22 +419,10 @@ class TelemetryLog(_Log):
                 raise ValueError(
                     f"telemetry log {self._path}: unknown column(s) {', '.join(map(repr, unknown))}"
                 )
-            if type(value) is float:  # most cells: _format_cell's first case, without the call
-                cells[i] = f"{value:.6g}" if value == value else ""
-            else:
-                cells[i] = _format_cell(value)
+            cells[i] = _format_cell(value)
         t_s = row.get("t_s", now_s)
         cells[0] = "" if t_s is None else f"{float(t_s):.3f}"
-        # A plain join unless a cell holds what csv.writer quotes (a comma, a quote, a line end).
-        text = ",".join(cells)
-        if text.count(",") == len(cells) - 1 and not _QUOTED_CHARS(text):
-            self._pending.append(f"{text}\n".encode())
-        else:
-            self._pending.append(self._csv_line(cells))
-        self._rows_written += 1
-        if self._next_flush_s is None or now_s >= self._next_flush_s:
-            self._next_flush_s = now_s + self._flush_s
-            self.flush()
+        return cells
 
     def flush(self) -> None:
         """Write the held rows and sync them; on OSError they are dropped and it propagates."""

@@ -94,8 +94,9 @@ def test_bias_scenario_discriminates() -> None:
     f = _depth_filter()
     f.reset(1.0)
     f.bias_walk_mps2 = 0.0
-    f.p[2, :] = 0.0
-    f.p[:, 2] = 0.0
+    cov = f.p
+    cov[2, :] = cov[:, 2] = 0.0
+    f.p = cov
     bias = _unexplained_accel_bias(f)
     assert bias > 2e-3, f"want a 2-state filter biased by > 2 mm, got {bias * 1e3:.3f} mm"
 

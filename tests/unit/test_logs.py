@@ -97,6 +97,42 @@ def test_missing_none_and_nan_give_empty_cells(tmp_path: Path) -> None:
     assert cells["roll_deg"] == "2" and cells["t_s"] == "1.000", f"got {cells}"
 
 
+def _mixed_rows() -> list[dict[str, Any]]:
+    """Rows of changing shapes and types, as a run's ticks and its oddities give them."""
+    rows: list[dict[str, Any]] = []
+    for k in range(40):
+        row: dict[str, Any] = {
+            "t_s": 0.05 * k if k % 7 else None,
+            "mode": ("IDLE", "HOLD", "a, b", 'say "x"')[k % 4],
+            "depth_m": (None, 1.0 / (k + 1), math.nan, np.float64(k), math.inf)[k % 5],
+            "thr_1": (0, -0.8, True, np.int64(3), np.float32(0.25))[k % 5],
+            "failsafes": k,
+        }
+        if k % 3:
+            row["heading_deg"] = 359.987654 * k
+        rows.append(row)
+    return rows
+
+
+def test_rows_of_a_known_shape_are_formatted_as_cell_by_cell(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The per-shape %-format (every tick) writes exactly what the general path writes."""
+    fast, slow = tmp_path / "fast.csv", tmp_path / "slow.csv"
+    with TelemetryLog(fast) as log:
+        for k, row in enumerate(_mixed_rows()):
+            log.write(100.0 + k, row)
+        made = [t for t in log._templates.values() if t]
+        assert len(made) >= 5, f"the fast path made only {len(made)} formats"
+    monkeypatch.setattr("zodiaq_fw.logs._MAX_TEMPLATES", 0)  # no template: every row by cells
+    with TelemetryLog(slow) as log:
+        for k, row in enumerate(_mixed_rows()):
+            log.write(100.0 + k, row)
+    got, want = _disk_lines(fast), _disk_lines(slow)
+    assert len(want) == 41 and '"a, b"' in want[3] and ",inf," in want[5], f"got {want[:6]}"
+    assert got == want, f"first difference: {next(p for p in zip(got, want) if p[0] != p[1])}"
+
+
 def test_t_s_in_the_row_overrides_now_s(tmp_path: Path) -> None:
     path = tmp_path / "t.csv"
     with TelemetryLog(path) as log:

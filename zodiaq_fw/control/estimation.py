@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
@@ -87,31 +87,64 @@ class DepthFilter:
     bias the depth estimate.
     accel_noise_mps2: white acceleration noise; bias_walk_mps2: bias drift per sqrt(s);
     depth_noise_m: standard deviation of one depth sample.
-    x (3,) and the symmetric covariance p (3, 3) are numpy arrays for callers; the arithmetic is
-    on floats (_kalman_predict, _kalman_update).
+    x (3,) and the symmetric covariance p (3, 3) read and set as numpy arrays; the state itself
+    is kept, and every tick's arithmetic done, on floats (_kalman_predict, _kalman_update).
     """
 
     accel_noise_mps2: float
     bias_walk_mps2: float
     depth_noise_m: float
-    x: np.ndarray | None = None
-    p: np.ndarray | None = None
+    _s: _KalmanState | None = field(default=None, repr=False)
 
     @property
     def ready(self) -> bool:
-        return self.x is not None
+        return self._s is not None
 
     @property
     def depth_m(self) -> float:
-        return float(self.x[0]) if self.x is not None else math.nan
+        return self._s[0] if self._s is not None else math.nan
 
     @property
     def vz_mps(self) -> float:
-        return float(self.x[1]) if self.x is not None else math.nan
+        return self._s[1] if self._s is not None else math.nan
+
+    @property
+    def x(self) -> np.ndarray | None:
+        """[depth_m, vz_mps, bias_mps2], or None before the first sample."""
+        return None if self._s is None else np.array(self._s[:3])
+
+    @property
+    def p(self) -> np.ndarray | None:
+        """The state's covariance (3, 3), or None before the first sample."""
+        if self._s is None:
+            return None
+        _, _, _, p00, p01, p02, p11, p12, p22 = self._s
+        return np.array([[p00, p01, p02], [p01, p11, p12], [p02, p12, p22]])
+
+    @p.setter
+    def p(self, cov: np.ndarray) -> None:
+        """Replace the covariance (symmetric, 3 x 3; the upper triangle is taken)."""
+        if self._s is None:
+            raise ValueError("depth filter: no state yet (reset or update first)")
+        (p00, p01, p02), (_, p11, p12), (_, _, p22) = np.asarray(cov, dtype=float).tolist()
+        self._s = (*self._s[:3], p00, p01, p02, p11, p12, p22)
+
+    def clear(self) -> None:
+        """Forget the state: the next depth sample starts the filter again."""
+        self._s = None
 
     def reset(self, depth_m: float) -> None:
-        self.x = np.array([depth_m, 0.0, 0.0])
-        self.p = np.diag([self.depth_noise_m**2, 0.02**2, 0.005**2])
+        self._s = (
+            float(depth_m),
+            0.0,
+            0.0,
+            self.depth_noise_m**2,
+            0.0,
+            0.0,
+            0.02**2,
+            0.0,
+            0.005**2,
+        )
 
     def predict(self, dt_s: float, accel_mps2: float) -> None:
         """Propagate by dt_s with the known vertical acceleration (m/s^2, down positive)."""
@@ -123,28 +156,18 @@ class DepthFilter:
 
     def fuse(self, dt_s: float, accel_mps2: float, depths_m: Iterable[float]) -> None:
         """predict(dt_s, accel_mps2), then update() with each depth sample in turn."""
-        s, changed = self._state(), False
+        s = self._s
         if s is not None and dt_s > 0.0:
             q_accel, q_bias = self.accel_noise_mps2**2, self.bias_walk_mps2**2
-            s, changed = _kalman_predict(s, dt_s, accel_mps2, q_accel, q_bias), True
+            s = _kalman_predict(s, dt_s, accel_mps2, q_accel, q_bias)
         r_depth = self.depth_noise_m**2
         for depth_m in depths_m:
             if s is None:
                 self.reset(depth_m)
-                s = self._state()
+                s = self._s
             else:
-                s, changed = _kalman_update(s, depth_m, r_depth), True
-        if changed and s is not None:
-            d, v, b, p00, p01, p02, p11, p12, p22 = s
-            self.x = np.array([d, v, b])
-            self.p = np.array([[p00, p01, p02], [p01, p11, p12], [p02, p12, p22]])
-
-    def _state(self) -> _KalmanState | None:
-        if self.x is None or self.p is None:
-            return None
-        d, v, b = self.x.tolist()
-        (p00, p01, p02), (_, p11, p12), (_, _, p22) = self.p.tolist()
-        return d, v, b, p00, p01, p02, p11, p12, p22
+                s = _kalman_update(s, depth_m, r_depth)
+        self._s = s
 
 
 @dataclass
@@ -312,7 +335,7 @@ class Estimator:
         if not (math.isfinite(zero.pressure_pa) and zero.pressure_pa > 0.0):
             raise ValueError(f"zero pressure {zero.pressure_pa!r} Pa must be finite and > 0")
         self.zero = zero
-        self.depth_filter.x = None
+        self.depth_filter.clear()
         self._last_depth = None
 
     def set_compass(self, cal: CompassCal) -> None:

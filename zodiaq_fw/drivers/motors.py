@@ -17,6 +17,7 @@ import logging
 import math
 import struct
 import threading
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -51,25 +52,28 @@ WRITERS = ("direct", "motorkit")
 MERGE_GAP_BYTES = 2
 
 
-def _channel_registers(duty: int) -> bytes:
-    """LEDn_ON_L..OFF_H for a 16-bit duty cycle, as adafruit_pca9685's duty_cycle writes them."""
+def _channel_words(duty: int) -> tuple[int, int]:
+    """(LEDn_ON, LEDn_OFF) for a 16-bit duty cycle, as adafruit_pca9685's duty_cycle writes them."""
     if duty == 0xFFFF:
-        on, off = 0x1000, 0  # full on
-    elif duty < 0x10:
-        on, off = 0, 0x1000  # full off
-    else:
-        on, off = 0, duty >> 4
-    return struct.pack("<HH", on, off)
+        return 0x1000, 0  # full on
+    if duty < 0x10:
+        return 0, 0x1000  # full off
+    return 0, duty >> 4
+
+
+_BRAKE = struct.pack("<HHHH", 0x1000, 0, 0x1000, 0)  # both inputs full on
 
 
 def input_registers(throttle: float) -> bytes:
     """The 8 register bytes of a motor's IN+ then IN- channel (adjacent on every HAT motor) for
     a throttle in -1..1, as adafruit_motor's DCMotor (fast decay) sets them: 0 brakes."""
     if throttle == 0.0:
-        return _channel_registers(0xFFFF) * 2
+        return _BRAKE
     duty = int(0xFFFF * abs(throttle))
-    positive, negative = (duty, 0) if throttle > 0.0 else (0, duty)
-    return _channel_registers(positive) + _channel_registers(negative)
+    driven = _channel_words(duty)
+    idle = _channel_words(0)
+    first, second = (driven, idle) if throttle > 0.0 else (idle, driven)
+    return struct.pack("<HHHH", *first, *second)
 
 
 def changed_runs(old: bytes | None, new: bytes) -> list[tuple[int, int]]:
@@ -77,14 +81,18 @@ def changed_runs(old: bytes | None, new: bytes) -> list[tuple[int, int]]:
     at most MERGE_GAP_BYTES apart joined."""
     if old is None:
         return [(0, len(new))]
+    if old == new:  # the usual case for a motor whose throttle moved by less than one PWM step
+        return []
+    # Every tick for every changed motor: the differing indices in one comprehension, then runs.
+    differ = [i for i in range(len(new)) if old[i] != new[i]]
+    start = end = differ[0]
     runs: list[tuple[int, int]] = []
-    for i, (was, now) in enumerate(zip(old, new, strict=True)):
-        if was == now:
-            continue
-        if runs and i - runs[-1][1] <= MERGE_GAP_BYTES:
-            runs[-1] = (runs[-1][0], i + 1)
-        else:
-            runs.append((i, i + 1))
+    for i in differ:
+        if i - end - 1 > MERGE_GAP_BYTES:
+            runs.append((start, end + 1))
+            start = i
+        end = i
+    runs.append((start, end + 1))
     return runs
 
 
@@ -164,7 +172,10 @@ class MotorBank:
         self._lock = threading.Lock()
         self._wiring = tuple(sorted(wiring, key=lambda w: w.motor))
         self._dc_motors: list[Any] = [None] * len(self._wiring)
-        self._devices: dict[int, I2CDevice] = {}  # per HAT, for the direct writer
+        # The direct writer's (HAT address, first register of the IN+ channel) of each motor.
+        self._targets = tuple(
+            (w.hat_address, _LED0 + 4 * _MOTOR_CHANNELS[w.channel][1]) for w in self._wiring
+        )
         # The direct writer's copy of each motor's 8 input registers on the chip (None: unknown).
         self._registers: list[bytes | None] = [None] * len(self._wiring)
         # NaN = unknown: forces a write. stop_all() makes the cache match the chips from the start.
@@ -204,7 +215,6 @@ class MotorBank:
                     device.write(bytes([_MODE1, _MODE1_AI | _MODE1_SLEEP]))
                     device.write(bytes([_PRE_SCALE, _PRESCALE_1600_HZ]))
                     device.write(bytes([_MODE1, _MODE1_AI]))
-                self._devices[address] = device
                 for i, w in enumerate(self._wiring):
                     if w.hat_address == address:
                         self._last[i] = math.nan
@@ -290,10 +300,19 @@ class MotorBank:
             raise ValueError(
                 f"set_throttles: got {len(throttles)} values, want {len(self._wiring)}"
             )
-        commanded = tuple(self._limit(i, t) for i, t in enumerate(throttles))
+        cap = self.cap
+        # Every tick: the in-range comparison first, _limit (and its log line) only when needed.
+        commanded = tuple(
+            [
+                t if -cap <= t <= cap else self._limit(i, t)
+                for i, t in enumerate(map(float, throttles))
+            ]
+        )
         self._commanded = list(commanded)
-        changed = [i for i, t in enumerate(commanded) if t != self._last[i]]
-        self._write(changed, commanded, "set_throttles")
+        last = self._last
+        changed = [i for i, t in enumerate(commanded) if t != last[i]]
+        if changed:
+            self._write(changed, commanded, "set_throttles")
         return commanded
 
     def stop_all(self, only_present: bool = False) -> None:
@@ -321,21 +340,29 @@ class MotorBank:
 
     def _write(self, indices: Sequence[int], throttles: Sequence[float], what: str) -> None:
         failures: list[tuple[MotorWiring, OSError]] = []
+        direct = self.writer == "direct"
         with self._lock:
-            for i in indices:
-                w = self._wiring[i]
-                try:
-                    if self._dc_motors[i] is None:
-                        raise OSError(errno.ENODEV, "HAT not set up")
-                    if self.writer == "direct":
-                        self._write_registers(i, throttles[i] * w.polarity)
+            if direct:  # one hold of the bus for the batch, as I2CDevice takes it per transfer
+                while not self._i2c.try_lock():
+                    time.sleep(0)
+            try:
+                for i in indices:
+                    w = self._wiring[i]
+                    try:
+                        if self._dc_motors[i] is None:
+                            raise OSError(errno.ENODEV, "HAT not set up")
+                        if direct:
+                            self._write_registers(i, throttles[i] * w.polarity)
+                        else:
+                            self._dc_motors[i].throttle = throttles[i] * w.polarity
+                    except OSError as err:
+                        self._last[i] = math.nan
+                        failures.append((w, err))
                     else:
-                        self._dc_motors[i].throttle = throttles[i] * w.polarity
-                except OSError as err:
-                    self._last[i] = math.nan
-                    failures.append((w, err))
-                else:
-                    self._last[i] = throttles[i]
+                        self._last[i] = throttles[i]
+            finally:
+                if direct:
+                    self._i2c.unlock()
         if failures:
             listed = "; ".join(f"{self._where(w)}: {err}" for w, err in failures)
             raise ActuatorWriteError(f"{what}: {len(failures)} motor(s) failed: {listed}") from (
@@ -343,14 +370,12 @@ class MotorBank:
             )
 
     def _write_registers(self, index: int, drive: float) -> None:
-        """The direct writer: only the input register bytes that differ from the chip's."""
-        w = self._wiring[index]
+        """The direct writer (bus held): only the input register bytes that differ from the chip."""
         new = input_registers(drive)
         old, self._registers[index] = self._registers[index], None  # unknown until written
-        base = _LED0 + 4 * _MOTOR_CHANNELS[w.channel][1]
-        with self._devices[w.hat_address] as device:
-            for start, end in changed_runs(old, new):
-                device.write(bytes([base + start]) + new[start:end])
+        address, base = self._targets[index]
+        for start, end in changed_runs(old, new):
+            self._i2c.writeto(address, bytes([base + start]) + new[start:end])
         self._registers[index] = new
 
     def _where(self, w: MotorWiring) -> str:
