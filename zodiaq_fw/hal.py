@@ -199,9 +199,7 @@ class DepthSensor:
 
     async def _collect(self, start_next: Callable[[], None]) -> int:
         """The conversion in flight (waited for if it is not done), and the next one started."""
-        wait_s = self._converted_at_s - self._loop_s()
-        if wait_s > 0.0:  # usually done: a read period is longer than a conversion
-            await asyncio.sleep(wait_s)
+        await asyncio.sleep(max(0.0, self._converted_at_s - self._loop_s()))
         value = await self._worker.call(_collect_and_start, self.driver.read_adc, start_next)
         self._converted_at_s = self._loop_s() + self.driver.conversion_time_s
         return value

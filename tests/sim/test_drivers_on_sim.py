@@ -507,6 +507,27 @@ def test_motors_write_failure_names_motor_hat_and_bus_and_retries(
     _assert_chip_throttles(hats, [0.2 * p for p in POLARITIES])
 
 
+def test_a_failed_write_makes_every_motor_on_its_hat_unknown(
+    bus: SimI2CBus, clock: FakeClock, make_bank: Callable[[SimI2CBus], MotorBank]
+) -> None:
+    """A HAT that failed a write may hold anything: a motor on it whose command did not change
+    (so was not written) is no longer reported driven, and is written once the HAT answers."""
+    hats = _hats(bus, clock)
+    bank = make_bank(bus)
+    bank.set_throttles([0.3] * 12)
+    bus.detach(0x61)
+    changed_one = [0.3] * 12
+    changed_one[5] = 0.4  # M6 changes, M5, M7, M8 (same HAT) do not
+    with pytest.raises(ActuatorWriteError, match="motor 6 "):
+        bank.set_throttles(changed_one)
+    unknown = [m + 1 for m, t in enumerate(bank.last_throttles) if math.isnan(t)]
+    assert unknown == [5, 6, 7, 8], f"want M5..M8 unknown, got {unknown}"
+    bus.attach(hats[0x61])
+    bank.set_throttles(changed_one)
+    assert not any(math.isnan(t) for t in bank.last_throttles), bank.last_throttles
+    _assert_chip_throttles(hats, [t * p for t, p in zip(changed_one, POLARITIES)])
+
+
 def test_the_direct_writer_leaves_the_chips_as_motorkit_does_with_fewer_bytes(
     clock: FakeClock,
 ) -> None:

@@ -417,6 +417,33 @@ def test_stop_typed_behind_a_retried_command_goes_first(tmp_path: Path) -> None:
     assert depth.outcome is Outcome.SUPERSEDED and depth.attempts == 0, f"got {depth}"
 
 
+def test_a_command_superseded_while_its_copy_is_on_the_water_ends_there(tmp_path: Path) -> None:
+    """A retry goes as a pair of copies; a newer command typed during the first copy's air time
+    supersedes it: the client sends the newer one, it does not fail on the old."""
+
+    async def main() -> tuple[object, object, object]:
+        async with pool_of(tmp_path) as pool, client_of(pool) as client:
+            pool.channel.add_silence(pool.loop.time(), 5.0)  # the first attempt goes unanswered
+            first = client.submit(AccelCommand(0.006, 0.0))
+            newer: list[object] = []
+            copy = pool.surface.unicast
+
+            async def unicast(address: int, frame: bytes) -> None:
+                if not newer:  # the retry's unacknowledged copy: type the newer command now
+                    newer.append(client.submit(AccelCommand(0.0, 0.006)))
+                await copy(address, frame)
+
+            pool.surface.unicast = unicast  # type: ignore[method-assign]
+            await client.until(client.idle)
+            assert pool.robot is not None and newer
+            return first, newer[0], pool.robot
+
+    first, newer, robot = run(main)
+    assert first.outcome is Outcome.SUPERSEDED, f"got {first}"  # type: ignore[attr-defined]
+    assert newer.outcome is Outcome.EXECUTED, f"got {newer}"  # type: ignore[attr-defined]
+    assert robot.executed[-1] == AccelCommand(0.0, 0.006), f"got {robot.executed}"
+
+
 def test_surface_unacknowledged_goes_out_as_an_emergency_broadcast(tmp_path: Path) -> None:
     # The robot's modem came back from a brown-out with another address: unicasts to 7 find
     # nobody, but a broadcast reaches it, and its reply (a unicast to the surface) comes back.

@@ -249,6 +249,7 @@ class MotorBank:
                     return True
                 second = self._read_back(address)
             except OSError as err:
+                self._forget_hat(address)
                 raise ActuatorWriteError(f"{hat}: no answer: {err}") from err
         if second != first:
             raise ActuatorWriteError(f"{hat}: read-back differs between two reads (bus noise?)")
@@ -364,6 +365,8 @@ class MotorBank:
                 if direct:
                     self._i2c.unlock()
         if failures:
+            for address in {w.hat_address for w, _ in failures}:
+                self._forget_hat(address)
             listed = "; ".join(f"{self._where(w)}: {err}" for w, err in failures)
             raise ActuatorWriteError(f"{what}: {len(failures)} motor(s) failed: {listed}") from (
                 failures[0][1]
@@ -377,6 +380,15 @@ class MotorBank:
         for start, end in changed_runs(old, new):
             self._i2c.writeto(address, bytes([base + start]) + new[start:end])
         self._registers[index] = new
+
+    def _forget_hat(self, address: int) -> None:
+        """A HAT that failed a transfer may hold anything (or be gone): every motor on it is
+        unknown, so each is written, and reported undriven until a write succeeds, even one
+        whose command does not change."""
+        for i, w in enumerate(self._wiring):
+            if w.hat_address == address:
+                self._last[i] = math.nan
+                self._registers[i] = None
 
     def _where(self, w: MotorWiring) -> str:
         return f"motor {w.motor} (HAT @{w.hat_address:#04x} channel {w.channel}) on {self.bus_name}"

@@ -212,6 +212,8 @@ class SurfaceClient:
             return
         if self._paired(order):
             await self._transmit(order, acknowledged=False)
+            if not order.outcome.live:
+                return  # superseded while its copy was on the water: nothing more to send
         try:
             range_m = await self._transmit(order, acknowledged=True)
         except LinkError as err:
