@@ -6,7 +6,8 @@ One line per run: the scenario's figures, the realtime factor, the firmware's mi
 control tick with the simulator's own time taken out, thread hops per tick (calls through the
 platform's bus worker: run_in_executor round trips on the robot) and, when the summary has them,
 the bus figures. hw_sim/tick_meter.py says what the firmware time does and does not hold; the
-realtime factor is the metered run's (the meter's wrappers cost it a few per cent).
+realtime factor is the metered run's (the meter's wrappers cost it a few per cent). A thread hop
+is costed apart: one round trip through the robot's own bus worker thread, measured here.
 
 Then the firmware time of `square` as the median of --median-runs runs of one seed (the figure
 the issue's bar names), which also checks that repeated runs give the same summary (wall time
@@ -19,15 +20,18 @@ test suite; the machine's other load moves it, so compare figures taken in one r
 from __future__ import annotations
 
 import argparse
+import asyncio
 import json
 import statistics
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
 from hw_sim.runner import run_scenario
 from hw_sim.scenario import Scenario, load_scenario, shipped_scenarios
 from hw_sim.tick_meter import TickMeter
+from zodiaq_fw.hal import ThreadBusWorker
 
 _WALL_KEYS = ("wall_s", "realtime_factor", "log")
 _RAM_DISK = Path("/dev/shm")
@@ -74,6 +78,24 @@ def _line(s: dict[str, Any], meter: TickMeter) -> str:
     )
 
 
+def hop_cost_us(calls: int = 5000) -> float:
+    """The event loop's CPU (us) for one round trip through the robot's bus worker thread
+    (zodiaq_fw/hal.py ThreadBusWorker) with an empty job: what each thread hop adds on top of
+    the firmware's figure, here (the loop thread's own CPU time, so other load moves it little)."""
+
+    async def trips(worker: ThreadBusWorker) -> float:
+        start = time.thread_time()
+        for _ in range(calls):
+            await worker.call(int)
+        return (time.thread_time() - start) / calls
+
+    worker = ThreadBusWorker("bench-hop")
+    try:
+        return 1e6 * asyncio.run(trips(worker))
+    finally:
+        worker.close()
+
+
 def _run(scn: Scenario, seed: int, log_dir: Path) -> tuple[dict[str, Any], TickMeter]:
     meter = TickMeter()
     return run_scenario(scn, seed=seed, log_dir=log_dir, meter=meter), meter
@@ -111,11 +133,17 @@ def main() -> None:
         scn = load_scenario(MEDIAN_SCENARIO)
         runs = [_run(scn, args.seeds[0], Path(tmp)) for _ in range(args.median_runs)]
     figures = [meter.firmware_us_per_tick for _, meter in runs]
+    hops = runs[0][1].hops_per_tick
+    hop_us = hop_cost_us()
+    median = statistics.median(figures)
     print(
         f"firmware {MEDIAN_SCENARIO} seed {args.seeds[0]}: "
-        f"{statistics.median(figures):.0f} us/tick, median of {len(figures)} runs "
-        f"({' '.join(f'{x:.0f}' for x in figures)}); "
-        f"hops {runs[0][1].hops_per_tick:.2f}/tick"
+        f"{median:.0f} us/tick, median of {len(figures)} runs "
+        f"({' '.join(f'{x:.0f}' for x in figures)}); hops {hops:.2f}/tick"
+    )
+    print(
+        f"thread hop on the robot's bus worker: {hop_us:.0f} us of the loop's CPU each here; "
+        f"firmware with its hops: {median + hops * hop_us:.0f} us/tick"
     )
     if factors:
         lowest, where = min(factors)
