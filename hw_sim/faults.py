@@ -189,12 +189,14 @@ class FaultyChip:
         """The chip's read, replaced by random bytes under ``garbage``."""
         now = self._check_answers()
         data = self.chip.i2c_read(n)
-        if self.timeline.active("garbage", now):
+        if self.timeline.faults and self.timeline.active("garbage", now):
             return _garbage_bytes(self._rng, n)
         return data
 
     def _check_answers(self) -> float:
         now = self._now_s()
+        if not self.timeline.faults:  # every access of a healthy chip: nothing to check
+            return now
         if self.timeline.next_edge_s <= now:
             self.catch_up(now)
         if any(self._silent(f, now) for f in self.timeline.faults):
