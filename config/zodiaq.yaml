@@ -24,6 +24,7 @@ motors:                         # model.md 3 (per-flagellum model), hardware.md 
   dead_zone: 0.05               # |throttle| below which a motor does not turn (model.md 6)
   normals: rule                 # dodecahedron face normals of model.md 2; or a list of 12 [x, y, z]
   writer: direct                # direct: write only the PCA9685 registers that change; or motorkit
+  failed: []                    # motors known failed at start-up, left out (also: motor N failed)
   # Default map (hardware.md 1): motor i on HAT 0x60 + (i-1)//4, MotorKit channel (i-1)%4 + 1.
   # polarity -1 where the wiring reverses a motor (found with the motor test tool).
   wiring:
@@ -67,6 +68,7 @@ sensors:                        # hardware.md 1: one I2C bus
 control:                        # model.md 5: depth and heading closed loop, planar open loop
   rate_hz: 20.0                 # Hz, control tick
   sensor_timeout_s: 1.0         # s, older samples are stale; more than every sensor and tick period
+  allocation: ft                # ft: each motor's speed and spin, failed ones left out; pairs: paper
   depth:                        # speed-limited cascade with integral action
     v_max_mps: 0.035            # m/s (full-cap speed is about 0.04 m/s; model.md 6)
     a_max_mps2: 0.003           # m/s^2
@@ -119,3 +121,4 @@ safety:                         # failsafes; each names its cause in the status 
   max_accel_s: 120.0            # s, an accel command without a duration ends after this
   max_direct_s: 120.0           # s, DIRECT (motors command) throttles end after this unless renewed
   zero_max_age_s: 21600.0       # s (6 h), an older depth zero fails the pre-arm check
+  hat_lost_action: surface      # a lost motor HAT: surface; or continue if the rest hold depth and heading

@@ -185,6 +185,16 @@ class MotorsConfig:
             "motorkit (adafruit_motorkit's DCMotor.throttle: both inputs of a changed motor)"
         ),
     )
+    failed: tuple[int, ...] = field(
+        default=(),
+        metadata=_meta(
+            doc="motors known to be failed at start-up, left out of the allocation "
+            "(the motor_state command changes this in flight)",
+            min=1,
+            max=N_MOTORS,
+            max_len=N_MOTORS,
+        ),
+    )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -407,6 +417,13 @@ class ControlConfig:
             max=10.0,
         ),
     )
+    allocation: Literal["ft", "pairs"] = field(
+        default="ft",
+        metadata=_meta(
+            doc="wrench allocation: ft (each motor's speed and spin, failed motors left out; "
+            "control/allocation_ft.py) or pairs (the paper's pair law; control/allocation.py)"
+        ),
+    )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -615,6 +632,13 @@ class SafetyConfig:
             unit="s",
             min=60.0,
             max=604_800.0,
+        ),
+    )
+    hat_lost_action: Literal["surface", "continue"] = field(
+        default="surface",
+        metadata=_meta(
+            doc="a lost motor HAT: surface (as the paper's robot would), or continue on the "
+            "other motors when they can still hold depth and heading (its motors are left out)"
         ),
     )
 
@@ -987,6 +1011,10 @@ def _check_motors(motors: MotorsConfig) -> None:
             "missing motors",
             missing,
             f"each of motors 1..{N_MOTORS} exactly once",
+        )
+    if len(set(motors.failed)) != len(motors.failed):
+        raise _Invalid(
+            ("motors", "failed"), "duplicate motor", list(motors.failed), "each motor once"
         )
     if isinstance(motors.normals, tuple):
         for index, normal in enumerate(motors.normals):

@@ -21,6 +21,7 @@ import numpy as np
 
 from zodiaq_fw.command_link import CommandLink
 from zodiaq_fw.config import Config, config_to_dict
+from zodiaq_fw.control.allocation_ft import FtModel, can_hold
 from zodiaq_fw.control.compass_cal import CompassCal, CompassFit
 from zodiaq_fw.control.controllers import CascadeGains
 from zodiaq_fw.control.depth_zero import DepthZero, choose_zero
@@ -84,6 +85,14 @@ HAT_LOST_S = 1.0
 MODEM_LOST_S = 3.0
 # Hull temperature and humidity older than this are not used by the safety rules (s).
 ENV_MAX_AGE_S = 10.0
+# The file in the state directory that keeps the motors declared failed (MOTOR_STATE), one
+# number a line: a restart mid-dive must not drive a motor the operator said is broken.
+FAILED_MOTORS_FILE = "failed_motors"
+# A lost HAT may be flown on (safety.hat_lost_action: continue) only if the other motors still give
+# this much heave (N) and, beside it, yaw torque (N m), each way: about a quarter of what the pair
+# law gives at the cap (model.md 4), room for the buoyancy error and the loops' corrections.
+HOLD_FORCE_N = 0.02
+HOLD_TORQUE_NM = 0.0015
 # The file in the state directory that says a dive is in progress (removed on a clean stop).
 DIVE_MARKER = "dive_in_progress"
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
@@ -109,6 +118,16 @@ def pilot_params(cfg: Config) -> PilotParams:
         normals, cfg.motors.k_f_nspr, cfg.motors.k_q_nmspr, np.array(cfg.robot.cm_offset_m)
     )
     d, h = cfg.control.depth, cfg.control.heading
+    ft = None
+    if cfg.control.allocation == "ft":
+        cap_radps = cfg.motors.cap * cfg.motors.omega_max_radps
+        ft = FtModel.build(
+            normals,
+            cfg.motors.k_f_nspr,
+            cfg.motors.k_q_nmspr,
+            np.array(cfg.robot.cm_offset_m),
+            cap_radps,
+        )
     return PilotParams(
         mixing=mixing,
         mass_kg=cfg.robot.mass_kg,
@@ -134,6 +153,7 @@ def pilot_params(cfg: Config) -> PilotParams:
             integral_limit=h.integral_limit_nm,
         ),
         blind_throttle=cfg.safety.blind_ascent_throttle,
+        ft=ft,
     )
 
 
@@ -167,9 +187,18 @@ class Daemon:
             cfg.safety,
             zero_depth=self._zero_depth_here,
             compass=lambda: self.estimator.compass,
+            failed_motors=frozenset(cfg.motors.failed),
         )
         self.link: CommandLink | None = None
         self.pilot = Pilot(pilot_params(cfg))
+        self._hat_motors: dict[int, frozenset[int]] = {}  # HAT address -> its motors
+        for w in cfg.motors.wiring:
+            self._hat_motors[w.hat_address] = self._hat_motors.get(w.hat_address, frozenset()) | {
+                w.motor
+            }
+        self._failed: frozenset[int] = frozenset()  # applied to the pilot
+        self._declared_kept = self.helm.failed_motors  # as in FAILED_MOTORS_FILE
+        self._holds: dict[frozenset[int], bool] = {}  # can_hold per failed set, once each
         self.estimator = Estimator(estimator_params(cfg))
         self.depth_sensor = DepthSensor(cfg, platform)
         self.imu = ImuSensor(cfg, platform)
@@ -371,6 +400,7 @@ class Daemon:
             zero = choice.zero
         self.estimator.set_zero(zero)
         self._load_compass()
+        self._load_failed_motors()
         await self.imu.start()
         await self.env.start()
 
@@ -379,6 +409,46 @@ class Daemon:
             await self._file_io(save_zero, Path(self.cfg.sensors.depth.zero_file), zero)
         except OSError as err:
             self._event("fault", f"cannot keep the depth zero: {err}", level="warning")
+
+    def _load_failed_motors(self) -> None:
+        """The config's failed motors and those declared before a restart (FAILED_MOTORS_FILE)."""
+        path = self.state_dir / FAILED_MOTORS_FILE
+        kept: set[int] = set()
+        try:
+            kept = {int(word) for word in path.read_text().split()}
+        except FileNotFoundError:
+            pass
+        except (OSError, ValueError) as err:
+            self._event("motors", f"cannot read {path}: {err}", level="warning")
+        kept &= set(range(1, N_MOTORS + 1))
+        if kept:
+            self._event("motors", f"declared failed before: {_motor_list(kept)} (from {path})")
+        self.helm.failed_motors = self._declared_kept = frozenset(self.cfg.motors.failed) | kept
+
+    def _save_failed_motors(self, motors: frozenset[int]) -> None:
+        self.state_dir.mkdir(parents=True, exist_ok=True)
+        text = "".join(f"{m}\n" for m in sorted(motors))
+        replace_durably(self.state_dir / FAILED_MOTORS_FILE, text.encode())
+
+    def _update_failed(self, hats_lost: tuple[int, ...]) -> None:
+        """The failed motors (declared, and those of lost HATs) to the pilot, logged; a change
+        of the declared ones kept in FAILED_MOTORS_FILE. Identity checks: the helm replaces its
+        set on a change, and this runs every tick."""
+        declared = self.helm.failed_motors
+        if declared is not self._declared_kept:
+            self._declared_kept = declared
+            self._spawn(self._file_io(self._save_failed_motors, declared))
+        failed = declared
+        for address in hats_lost:
+            failed = failed | self._hat_motors.get(address, frozenset())
+        if failed is self._failed or failed == self._failed:
+            return
+        self._failed = failed
+        self.pilot.set_failed(sorted(failed))
+        note = _motor_list(failed) if failed else "none"
+        lost = failed - declared
+        note += f" (of lost HATs: {_motor_list(lost)})" if lost else ""
+        self._event("motors", f"failed motors: {note}", failed=sorted(failed))
 
     def _load_compass(self) -> None:
         path = Path(self.cfg.sensors.imu.compass_file)
@@ -589,6 +659,7 @@ class Daemon:
             link_age = None
         else:
             link_age = now - max(since, link.last_contact_s or -math.inf)
+        hats_lost = self._hats_lost(now)
         return Snapshot(
             now_s=now,
             depth_m=est.depth_m if est is not None else None,
@@ -598,7 +669,8 @@ class Daemon:
             hull_rh_pct=env.rh_pct if env is not None and env_fresh else None,
             link_age_s=link_age,
             armed_s=self.helm.armed_s(now),
-            hats_lost=self._hats_lost(now),
+            hats_lost=hats_lost,
+            hats_lost_holdable=bool(hats_lost) and self._can_hold(hats_lost),
             loop_stalled=self._loop_stalled,
             mag_calibrated=self._mag_calibrated,
             zero_age_s=None if e.zero is None else e.zero.age_s(self.platform.wall_time()),
@@ -620,6 +692,7 @@ class Daemon:
         snap = self._snapshot(now, est)
         self._env_new = self._loop_stalled = False
         sp = self.helm.step(now, est, snap)
+        self._update_failed(snap.hats_lost)
         for firing in self.helm.firings:
             self._failsafe(now, firing)
         for note in self.helm.take_notes():
@@ -640,7 +713,7 @@ class Daemon:
             self._fault("motors", str(err), level="error")
         else:
             self._recovered("motors", "motors answer again")
-        self._log_tick(now, est, sp, out.throttles, late_s)
+        self._log_tick(now, est, sp, out, late_s)
 
     def _on_ready(self, now: float, est: Estimate) -> None:
         self.ready.set()
@@ -708,6 +781,19 @@ class Daemon:
             supply_v=self.link.supply_v if self.link else None,
         )
 
+    def _can_hold(self, hats_lost: tuple[int, ...]) -> bool:
+        """Whether the motors left with these HATs lost hold depth and heading (computed once
+        per failed set: it builds a zonotope; the pair law cannot leave motors out: never)."""
+        failed = self.helm.failed_motors
+        for address in hats_lost:
+            failed = failed | self._hat_motors.get(address, frozenset())
+        if failed not in self._holds:
+            ft = self.pilot.params.ft
+            self._holds[failed] = ft is not None and can_hold(
+                ft, sorted(failed), HOLD_FORCE_N, HOLD_TORQUE_NM
+            )
+        return self._holds[failed]
+
     def _hats_lost(self, now: float) -> tuple[int, ...]:
         lost = [p for p in HAT_PARTS if self._health[p].lost(now)]
         if not lost:
@@ -738,7 +824,7 @@ class Daemon:
         now: float,
         est: Estimate | None,
         sp: Setpoints,
-        throttles: tuple[float, ...],
+        out: PilotOutput,
         late_s: float,
     ) -> None:
         """One telemetry row; thr_* are the commanded throttles, driven_mask what reached the
@@ -763,9 +849,13 @@ class Daemon:
             "fs_action": self.helm.safety.action.name,
             "driven_mask": sum(bit for bit, t in zip(_MOTOR_BITS, driven) if math.isfinite(t)),
             "tick_late_ms": 1000.0 * late_s,
+            "failed_mask": sum(_MOTOR_BITS[m - 1] for m in self._failed),
             **self._health_row(now),
         }
-        row.update(zip(_THROTTLE_COLUMNS, throttles))
+        row.update(zip(_THROTTLE_COLUMNS, out.throttles))
+        row.update(zip(_WRENCH_COLUMNS, out.wrench))
+        row.update(zip(_UNALLOCATED_COLUMNS, out.unallocated))
+        row.update(zip(_SCALE_COLUMNS, out.scales))
         if self.platform.truth is not None:
             row.update(self.platform.truth())
         assert self.telemetry is not None
@@ -780,6 +870,14 @@ class Daemon:
 # Telemetry names and driven_mask bits of motors 1..12, made once rather than every tick.
 _THROTTLE_COLUMNS = tuple(f"thr_{i}" for i in range(1, N_MOTORS + 1))
 _MOTOR_BITS = tuple(1 << i for i in range(N_MOTORS))
+_WRENCH_COLUMNS = ("wrench_tz_nm", "wrench_fx_n", "wrench_fy_n", "wrench_fz_n")
+_UNALLOCATED_COLUMNS = ("unalloc_tz_nm", "unalloc_fx_n", "unalloc_fy_n", "unalloc_fz_n")
+_SCALE_COLUMNS = ("scale_depth", "scale_heading", "scale_planar")
+
+
+def _motor_list(motors: frozenset[int] | set[int]) -> str:
+    return ", ".join(f"M{m}" for m in sorted(motors))
+
 
 # DIRECT and BLIND do not need an estimate; this stands in while the sensors have not answered.
 _NO_ESTIMATE = Estimate(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, depth_ok=False, heading_ok=False)

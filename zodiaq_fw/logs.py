@@ -55,13 +55,29 @@ TELEMETRY_COLUMNS: tuple[str, ...] = (
     *(f"health_{part}" for part in ("ms5837", "bno055", "sht31", "hat0", "hat1", "hat2", "modem")),
     "driven_mask",
     "tick_late_ms",
+    "failed_mask",
+    "wrench_tz_nm",
+    "wrench_fx_n",
+    "wrench_fy_n",
+    "wrench_fz_n",
+    "unalloc_tz_nm",
+    "unalloc_fx_n",
+    "unalloc_fy_n",
+    "unalloc_fz_n",
+    "scale_depth",
+    "scale_heading",
+    "scale_planar",
 )
 """Columns every telemetry CSV starts with; thr_i = omega_i / omega_max of motor Mi (signed), as
 commanded. failsafes: bitmask of latched failsafes (control/safety.py FailsafeKind bits);
 fs_action: the strongest failsafe action in force (NONE, SURFACE, ...); health_<part>: 0 ok,
 1 degraded (stale or recovering), 2 lost; driven_mask: bit i set when motor M(i+1)'s last write
 reached its HAT (what was really driven); tick_late_ms: how long after it was due the tick
-started (a tick that cannot keep its rate shows here)."""
+started (a tick that cannot keep its rate shows here); failed_mask: bit i set when motor M(i+1)
+is left out of the allocation (declared failed, or on a lost HAT); wrench_*: the wrench the
+allocation achieves per its model, [tau_z (N m), Fx, Fy, Fz (N)] in the body frame about the CM;
+unalloc_*: the demand it could not give (demand less achieved, same units); scale_*: the share
+(0..1) of the depth, heading and planar demand granted."""
 
 TRUTH_COLUMNS: tuple[str, ...] = (
     "true_x_m",

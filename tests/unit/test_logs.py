@@ -42,12 +42,14 @@ def _cells(path: Path, line: int) -> dict[str, str]:
     return dict(zip(lines[0].split(","), lines[line].split(","), strict=True))
 
 
-def test_columns_are_the_documented_35() -> None:
-    assert len(TELEMETRY_COLUMNS) == 35, f"want 35 columns, got {len(TELEMETRY_COLUMNS)}"
+def test_columns_are_the_documented_47() -> None:
+    assert len(TELEMETRY_COLUMNS) == 47, f"want 47 columns, got {len(TELEMETRY_COLUMNS)}"
     assert TELEMETRY_COLUMNS[10] == "thr_1" and TELEMETRY_COLUMNS[21] == "thr_12"
     assert TELEMETRY_COLUMNS[22:26] == ("temp_c", "rh_pct", "failsafes", "fs_action")
     assert TELEMETRY_COLUMNS[26] == "health_ms5837" and TELEMETRY_COLUMNS[32] == "health_modem"
-    assert TELEMETRY_COLUMNS[-2:] == ("driven_mask", "tick_late_ms")
+    assert TELEMETRY_COLUMNS[33:36] == ("driven_mask", "tick_late_ms", "failed_mask")
+    assert TELEMETRY_COLUMNS[36] == "wrench_tz_nm" and TELEMETRY_COLUMNS[40] == "unalloc_tz_nm"
+    assert TELEMETRY_COLUMNS[-3:] == ("scale_depth", "scale_heading", "scale_planar")
 
 
 def test_header_is_written_and_on_disk_at_once(tmp_path: Path) -> None:
@@ -80,8 +82,8 @@ def test_row_formatting(tmp_path: Path) -> None:
             },
         )
         assert log.rows_written == 1
-    # thr_5..thr_12 empty, then rh_pct and the 11 failsafe/health/driven/late columns empty.
-    want = "12.346,HOLD,1.23457,,359.988,,,,1.5e-07,,,,-0.8,0" + "," * 9 + "21.5" + "," * 13
+    # thr_5..thr_12 empty, then rh_pct and the 23 failsafe/health/driven/late/allocation columns empty.
+    want = "12.346,HOLD,1.23457,,359.988,,,,1.5e-07,,,,-0.8,0" + "," * 9 + "21.5" + "," * 25
     want += '"a, b"'
     got = _disk_lines(path)[1]
     assert got == want, f"want {want!r}, got {got!r}"
@@ -392,7 +394,7 @@ def test_sigkill_leaves_every_complete_line_parseable(tmp_path: Path) -> None:
 def test_rotation_by_size_gives_parts_that_each_parse(tmp_path: Path) -> None:
     path = tmp_path / "run" / "telemetry.csv"
     header_bytes = len(_HEADER)
-    max_bytes = header_bytes + 100  # two rows of about 45 B
+    max_bytes = header_bytes + 125  # two rows of about 57 B
     rotated: list[Path] = []
     with TelemetryLog(path, flush_s=1.0, max_file_bytes=max_bytes, on_rotate=rotated.append) as log:
         for k in range(9):

@@ -52,6 +52,7 @@ SAMPLES = {
     "camera": "camera still",
     "clear": "clear",
     "calibrate": "calibrate compass",
+    "motor-state": "motor 5 failed",
     "emergency": "emergency",
 }
 
@@ -113,7 +114,7 @@ def test_every_entry_round_trips(entry: Entry) -> None:
 
 def _grid(spec: Field) -> st.SearchStrategy[float]:
     # Values describe_command writes exactly (%g keeps 6 digits; 1/127 does not fit them).
-    if spec.scale % 10:
+    if spec.scale % 10 and spec.scale != 1:
         return st.integers(-100, 100).map(lambda r: r / 100)
     return st.integers(spec.raw_lo, spec.raw_hi).map(lambda r: r / spec.scale)
 

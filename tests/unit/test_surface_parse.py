@@ -24,6 +24,8 @@ from zodiaq_fw.link.commands import (
     MissionId,
     MissionStartCommand,
     MotorsCommand,
+    MotorStateCommand,
+    MotorStateKind,
     RotateCommand,
     StatusCommand,
     StopCommand,
@@ -80,6 +82,9 @@ GOOD = [
     ("camera still", CameraCommand(CameraAction.STILL)),
     ("calibrate compass", CalibrateCommand(CalibrationKind.COMPASS)),
     ("CALIBRATE Compass", CalibrateCommand(CalibrationKind.COMPASS)),
+    ("motor 5 failed", MotorStateCommand(5, MotorStateKind.FAILED)),
+    ("motor-state 12 ok", MotorStateCommand(12, MotorStateKind.OK)),
+    ("MOTOR_STATE 1 Failed", MotorStateCommand(1, MotorStateKind.FAILED)),
 ]
 
 
@@ -130,6 +135,9 @@ BAD = [
     ("accel 0.1 0 -1", "accel: SECONDS -1 must be above 0", "accel"),
     ("accel 0.1 0 inf", "accel: SECONDS 'inf' is not a number", "accel"),
     ("accel 0.1 0 7000", "accel: SECONDS 7000 s outside 0..6553.5 s", "accel"),
+    ("motor 5", "motor: want 2 arguments, got 1", "motor-state"),
+    ("motor 5 broken", "motor: unknown state 'broken'", "motor-state"),
+    ("motor 13 failed", "motor: N 13 outside 0..12", "motor-state"),
     ("motors", "motors: want at least one N=T", "motors"),
     ("motors 6", "motors: '6' is not N=T", "motors"),
     ("motors six=0.5", "motors: 'six=0.5' is not N=T", "motors"),

@@ -562,3 +562,24 @@ def motor_speeds(speeds_radps: np.ndarray, cap_radps: float, curve: ThrustCurve)
     if curve == "linear":
         return speeds.copy()
     return np.sign(speeds) * np.sqrt(np.abs(speeds) * cap_radps)
+
+
+def can_hold(
+    model: FtModel, failed_motors: Sequence[int], force_n: float, torque_nm: float
+) -> bool:
+    """Whether the motors not failed still give +-force_n of heave and, beside it, +-torque_nm of
+    yaw (N, N m): each of the four sign pairs gets its whole share as layers [heave, yaw] in the
+    zonotope of the pair law's spins. Those spins are where the allocator starts and it reverses
+    a motor only when that wins, so what they give the allocator gives (a safe answer, cheap
+    enough for when the failed set changes, not for every tick)."""
+    bound = np.ones(N_MOTORS)
+    for motor in failed_motors:
+        bound[int(motor) - 1] = 0.0
+    z = _zonotope(model, SpinState.initial().spins, bound)
+    for heave in (force_n, -force_n):
+        for yaw in (torque_nm, -torque_nm):
+            steps = np.array([[0.0, 0.0, 0.0, heave], [yaw, 0.0, 0.0, 0.0]]) / model.row_scale
+            scales, _, _ = _grant(z.normals, z.support, z.room, steps)
+            if not bool(np.all(scales >= 1.0 - _SHARE_TOL)):
+                return False
+    return True

@@ -6,7 +6,8 @@ action overrides the operator and any mission. A command is either refused (with
 reason, and nothing changes) or carried out; leaving IDLE needs the pre-arm checks. ZERO_DEPTH and
 CALIBRATE have effects outside the setpoints (the sensor's zero, the compass correction): the
 helm asks its caller for the zero through `zero_depth`, and hands a finished compass calibration
-over through `take_compass`.
+over through `take_compass`. MOTOR_STATE changes the declared failed motors (`failed_motors`, any
+mode, even under a failsafe: it is knowledge, not motion); the caller applies and keeps them.
 """
 
 from __future__ import annotations
@@ -38,6 +39,8 @@ from zodiaq_fw.link.commands import (
     HoldCommand,
     MissionAbortCommand,
     MissionStartCommand,
+    MotorStateCommand,
+    MotorStateKind,
     NakReason,
     RotateCommand,
     StatusCommand,
@@ -70,6 +73,7 @@ class Helm:
     safety_cfg: SafetyConfig
     zero_depth: Callable[[], bool]  # re-zero the depth sensor now; False if it cannot
     compass: Callable[[], CompassCal] = CompassCal  # the correction in use (default: none)
+    failed_motors: frozenset[int] = frozenset()  # declared failed (config, then MOTOR_STATE)
     modes: ModeManager = field(init=False)
     safety: Safety = field(init=False)
     mission: Mission | None = None
@@ -117,6 +121,17 @@ class Helm:
                 return NakReason.FAILSAFE_ACTIVE if kept else None
             case CameraCommand():
                 return NakReason.UNSUPPORTED  # no camera driver yet
+            case MotorStateCommand(motor=motor, state=state):
+                if (reason := validate(cmd, self.limits)) is not None:
+                    return reason
+                failed = state is MotorStateKind.FAILED
+                before = self.failed_motors
+                change = before.union if failed else before.difference
+                self.failed_motors = change({int(motor)})
+                if self.failed_motors != before:
+                    word = "failed: left out of the allocation" if failed else "ok: used again"
+                    self.notes.append(f"M{int(motor)} declared {word}")
+                return None
             case ZeroDepthCommand():
                 if est is None or abs(est.depth_m) > ZERO_DEPTH_MAX_M or not self.zero_depth():
                     return NakReason.NOT_AT_SURFACE

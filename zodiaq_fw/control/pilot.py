@@ -1,7 +1,11 @@
 """One control step: estimates and setpoints -> wrench layers -> allocation -> 12 throttles.
 
 Pure composition of the depth and heading cascades, the open-loop planar command (F = m a in the
-mission frame, rotated into the body with the estimated attitude) and the prioritised allocator.
+mission frame, rotated into the body with the estimated attitude) and the prioritised allocator:
+the fault-tolerant one (allocation_ft.py: each motor's speed and spin, failed motors left out;
+its spin state is kept here between ticks and survives reset()) or the paper's pair law
+(allocation.py; it cannot leave a motor out, so a failed motor's throttle is only zeroed and the
+wrench it reports is then what the pair law meant, not what the robot gets).
 """
 
 from __future__ import annotations
@@ -11,6 +15,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from zodiaq_fw.control.allocation import ThrustCurve, allocate, pair_inputs_to_speeds
+from zodiaq_fw.control.allocation_ft import FtModel, SpinState, allocate_ft, motor_speeds
 from zodiaq_fw.control.attitude import heading_to_yaw_deg, world_to_body, wrap_deg
 from zodiaq_fw.control.controllers import CascadeAxis, CascadeGains
 from zodiaq_fw.control.estimation import Estimate
@@ -28,6 +33,7 @@ class PilotParams:
     depth: CascadeGains  # inertia = mass + added mass, kg
     heading: CascadeGains  # inertia = I_zz, kg m^2
     blind_throttle: float = 0.5  # BLIND: largest |throttle| of the fixed upward thrust
+    ft: FtModel | None = None  # the fault-tolerant allocator's model; None: the pair law
 
 
 @dataclass(frozen=True)
@@ -37,6 +43,10 @@ class PilotOutput:
     yaw_torque_nm: float  # demanded, about +z
     scales: tuple[float, float, float]  # shares granted to depth, heading, planar
     vertical_accel_mps2: float  # achieved by the depth layer, down positive (estimator input)
+    # Achieved [tau_z, Fx, Fy, Fz] (N m, N; body frame, about the CM) per the allocator's model,
+    # and the layers' total demand less it (what could not be allocated).
+    wrench: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    unallocated: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 
 
 _ZERO = (0.0,) * N_MOTORS
@@ -59,8 +69,16 @@ class Pilot:
         self.depth_axis = CascadeAxis(params.depth)
         self.heading_axis = CascadeAxis(params.heading)
         self._granted = (True, True)
+        self.failed: tuple[int, ...] = ()  # motors 1..12 left out of the allocation, ascending
+        self._spins = SpinState.initial()
+
+    def set_failed(self, motors: Sequence[int]) -> None:
+        """Motors (1..12) to leave out from the next tick on (the spins are kept)."""
+        self.failed = tuple(sorted(set(motors)))
 
     def reset(self) -> None:
+        """Loops reset; the allocator's spins are kept (resetting them could reverse motors that
+        still turn)."""
         self.depth_axis.reset()
         self.heading_axis.reset()
         self._granted = (True, True)
@@ -113,27 +131,46 @@ class Pilot:
             (yaw_torque_nm, 0.0, 0.0, 0.0),
             (0.0, *world_to_body(roll, pitch, yaw_rad, planar_w)),
         ]
-        result = allocate(p.mixing, layers, self._cap_radps)
-        throttles = self._throttles(result.pair_inputs_radps)
-        d_scale, h_scale, pl_scale = result.scales
+        throttles, scales, wrench = self._allocate(layers)
+        d_scale, h_scale, pl_scale = scales
         self._granted = (d_scale >= 1.0 - 1e-9 and not depth_limited, h_scale >= 1.0 - 1e-9)
+        (_, dx, dy, dz), (hz, _, _, _), (_, px, py, pz) = layers
+        tz, fx, fy, fz = wrench
         return PilotOutput(
             throttles=throttles,
             depth_force_n=depth_force_n,
             yaw_torque_nm=yaw_torque_nm,
             scales=(d_scale, h_scale, pl_scale),
             vertical_accel_mps2=d_scale * depth_force_n / p.depth.inertia,
+            wrench=wrench,
+            unallocated=(hz - tz, dx + px - fx, dy + py - fy, dz + pz - fz),
         )
+
+    def _allocate(
+        self, layers: list[tuple[float, float, float, float]]
+    ) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, float, float, float]]:
+        """Throttles, shares and achieved wrench of the layers, by the configured allocator."""
+        p = self.params
+        cap = self._cap_radps
+        if p.ft is not None:
+            result = allocate_ft(p.ft, layers, self._spins, self.failed)
+            self._spins = result.state
+            speeds = motor_speeds(result.speeds_radps, cap, p.thrust_curve).tolist()
+            tz, fx, fy, fz = result.wrench.tolist()
+            scales = result.scales
+        else:
+            pair = allocate(p.mixing, layers, cap)
+            speeds = pair_inputs_to_speeds(pair.pair_inputs_radps, cap, p.thrust_curve).tolist()
+            for motor in self.failed:
+                speeds[motor - 1] = 0.0
+            tz, fx, fy, fz = pair.wrench.tolist()
+            scales = pair.scales
+        omega_max = p.omega_max_radps
+        return tuple([s / omega_max for s in speeds]), scales, (tz, fx, fy, fz)
 
     @property
     def _cap_radps(self) -> float:
         return self.params.cap * self.params.omega_max_radps
-
-    def _throttles(self, pair_inputs_radps: Sequence[float]) -> tuple[float, ...]:
-        p = self.params
-        speeds = pair_inputs_to_speeds(pair_inputs_radps, self._cap_radps, p.thrust_curve)
-        omega_max = p.omega_max_radps
-        return tuple([s / omega_max for s in speeds.tolist()])
 
     def _blind_ascent(self, est: Estimate) -> PilotOutput:
         """A fixed upward thrust with no depth feedback: world-up force on the tilt the IMU gives
@@ -142,8 +179,7 @@ class Pilot:
         p = self.params
         roll, pitch = (est.roll_rad, est.pitch_rad) if est.heading_ok else (0.0, 0.0)
         up_b = world_to_body(roll, pitch, 0.0, (0.0, 0.0, _BLIND_FORCE_N))
-        result = allocate(p.mixing, [(0.0, *up_b)], self._cap_radps)
-        at_cap = self._throttles(result.pair_inputs_radps)
+        at_cap, _, _ = self._allocate([(0.0, *up_b)])
         peak = max(abs(t) for t in at_cap)
         scale = p.blind_throttle / peak if peak > 0.0 else 0.0
         return PilotOutput(tuple(t * scale for t in at_cap), 0.0, 0.0, (0.0, 0.0, 0.0), 0.0)

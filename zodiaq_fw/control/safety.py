@@ -19,7 +19,9 @@ remember (the humidity baseline and slope window, how long the hull has been hot
 |                     | (3600)                                                        | MOTORS_OFF |
 | depth_sensor_lost   | no valid depth sample for sensor_lost_s (1)                   | SURFACE    |
 | imu_lost            | no valid IMU sample for sensor_lost_s (1)                     | NO_HEADING |
-| motor_hat_lost      | a motor HAT stops answering and re-initialising fails         | SURFACE    |
+| motor_hat_lost      | a motor HAT stops answering and re-initialising fails; with   | SURFACE    |
+|                     | hat_lost_action: continue and the other motors still holding  | (NONE)     |
+|                     | depth and heading, reported only (its motors are left out)    |            |
 | loop_stall          | no control tick for loop_stall_s (1): the watchdog thread     | SURFACE    |
 |                     | stopped the motors; once the loop runs again it surfaces      |            |
 | unclean_restart     | restarted under water (> 0.3 m) after an unclean exit         | SURFACE    |
@@ -92,6 +94,7 @@ class Snapshot:
     link_age_s: float | None
     armed_s: float | None
     hats_lost: tuple[int, ...] = ()  # addresses of motor HATs lost for good
+    hats_lost_holdable: bool = False  # the other motors still hold depth and heading
     loop_stalled: bool = False  # the watchdog thread stopped the motors
     mag_calibrated: bool = True  # the heading source is calibrated (pre-arm only)
     zero_age_s: float | None = 0.0  # age of the depth zero (s); None: no zero
@@ -228,13 +231,12 @@ class Safety:
             )
         if s.hats_lost:
             hats = ", ".join(f"{a:#04x}" for a in s.hats_lost)
-            out.append(
-                (
-                    FailsafeKind.MOTOR_HAT_LOST,
-                    Action.SURFACE,
-                    f"motor HAT {hats} does not answer and could not be set up again",
-                )
-            )
+            cause = f"motor HAT {hats} does not answer and could not be set up again"
+            if c.hat_lost_action == "continue" and s.hats_lost_holdable:
+                # Reported (latched, in the mask) but flown on: its motors are left out.
+                out.append((FailsafeKind.MOTOR_HAT_LOST, Action.NONE, f"{cause}; continuing"))
+            else:
+                out.append((FailsafeKind.MOTOR_HAT_LOST, Action.SURFACE, cause))
         if s.loop_stalled:
             out.append(
                 (

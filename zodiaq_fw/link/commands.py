@@ -22,6 +22,7 @@ Values travel as big-endian scaled integers:
 | CAMERA        | 13 | CameraAction, uint8                                | 1         |
 | CLEAR         | 14 | - (unlatch failsafes whose cause is gone)          | 0         |
 | CALIBRATE     | 15 | CalibrationKind, uint8                             | 1         |
+| MOTOR_STATE   | 16 | motor 1..12, uint8; MotorStateKind, uint8          | 2         |
 
 ROTATE uses 0.1 deg, not 0.01 deg: an int16 of 0.01 deg spans only +-327.67 deg, short of the
 +-720 deg a rotation may ask for (the heading sensor resolves 1/16 deg anyway).
@@ -74,6 +75,7 @@ class CommandId(IntEnum):
     CAMERA = 13
     CLEAR = 14
     CALIBRATE = 15
+    MOTOR_STATE = 16
 
 
 # Commands that jump the console's queue and preempt a command being retried (link/delivery.py);
@@ -119,9 +121,15 @@ class CalibrationKind(IntEnum):
     COMPASS = 1  # turn once in HOLD, fit hard and soft iron (control/compass_cal.py)
 
 
+class MotorStateKind(IntEnum):
+    OK = 1  # used by the allocation again
+    FAILED = 2  # left out of the allocation (control/allocation_ft.py), kept across restarts
+
+
 _MISSION_IDS = frozenset(MissionId)
 _CAMERA_ACTIONS = frozenset(CameraAction)
 _CALIBRATION_KINDS = frozenset(CalibrationKind)
+_MOTOR_STATES = frozenset(MotorStateKind)
 
 
 @dataclass(frozen=True)
@@ -248,6 +256,8 @@ THROTTLES = Field(
 MISSION = Choice("mission", MissionId, "a built-in mission")
 CAMERA_ACTION = Choice("action", CameraAction, "start/stop recording, still: one picture")
 CALIBRATION = Choice("what", CalibrationKind, "compass: one slow turn in HOLD, at depth")
+MOTOR = Field("motor", "", 1, "B", 0, N_MOTORS, f"motor number 1..{N_MOTORS}")
+MOTOR_STATE = Choice("state", MotorStateKind, "failed: left out of the allocation; ok: used again")
 
 
 @dataclass(frozen=True)
@@ -523,6 +533,28 @@ class CalibrateCommand:
         return cls(_member(CalibrationKind, args, cls.ID.name, "calibration"))
 
 
+_MOTOR_STATE_ARGS = struct.Struct(">" + MOTOR.code + "B")
+
+
+@dataclass(frozen=True)
+class MotorStateCommand:
+    """Declare a motor failed (the allocation leaves it out) or ok again; any mode."""
+
+    ID: ClassVar[CommandId] = CommandId.MOTOR_STATE
+    motor: float  # 1..12 (a Field value, so a float; validate checks it is whole)
+    state: MotorStateKind
+
+    def encode_args(self) -> bytes:
+        raw = MOTOR.to_raw(self.motor, "MOTOR_STATE motor")
+        return _MOTOR_STATE_ARGS.pack(raw, MotorStateKind(self.state))
+
+    @classmethod
+    def decode_args(cls, args: bytes) -> MotorStateCommand:
+        what = cls.ID.name
+        raw, _ = _unpack(_MOTOR_STATE_ARGS, args, what)
+        return cls(MOTOR.from_raw(raw, what), _member(MotorStateKind, args[1:], what, "state"))
+
+
 Command = (
     StatusCommand
     | HoldCommand
@@ -539,6 +571,7 @@ Command = (
     | CameraCommand
     | ClearCommand
     | CalibrateCommand
+    | MotorStateCommand
 )
 
 COMMAND_TYPES: Mapping[CommandId, type[Command]] = {
@@ -559,6 +592,7 @@ COMMAND_TYPES: Mapping[CommandId, type[Command]] = {
         CameraCommand,
         ClearCommand,
         CalibrateCommand,
+        MotorStateCommand,
     )
 }
 
@@ -614,4 +648,8 @@ def validate(cmd: Command, limits: CommandLimits) -> NakReason | None:
             return None if action in _CAMERA_ACTIONS else NakReason.BAD_VALUE
         case CalibrateCommand(what=what):
             return None if what in _CALIBRATION_KINDS else NakReason.BAD_VALUE
+        case MotorStateCommand(motor=motor, state=state):
+            if state not in _MOTOR_STATES or not math.isfinite(motor) or motor != int(motor):
+                return NakReason.BAD_VALUE
+            return None if 1 <= motor <= N_MOTORS else NakReason.OUT_OF_RANGE
     return None
