@@ -68,7 +68,7 @@ sensors:                        # hardware.md 1: one I2C bus
 control:                        # model.md 5: depth and heading closed loop, planar open loop
   rate_hz: 20.0                 # Hz, control tick
   sensor_timeout_s: 1.0         # s, older samples are stale; more than every sensor and tick period
-  allocation: ft                # ft: each motor's speed and spin, failed ones left out; pairs: paper
+  allocation: pairs             # pairs: the paper's law; ft: each motor's speed and spin, failed left out
   depth:                        # speed-limited cascade with integral action
     v_max_mps: 0.035            # m/s (full-cap speed is about 0.04 m/s; model.md 6)
     a_max_mps2: 0.003           # m/s^2

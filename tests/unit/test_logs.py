@@ -82,7 +82,8 @@ def test_row_formatting(tmp_path: Path) -> None:
             },
         )
         assert log.rows_written == 1
-    # thr_5..thr_12 empty, then rh_pct and the 23 failsafe/health/driven/late/allocation columns empty.
+    # thr_5..thr_12 empty, then rh_pct and the 23 failsafe, health, driven, late and allocation
+    # columns empty.
     want = "12.346,HOLD,1.23457,,359.988,,,,1.5e-07,,,,-0.8,0" + "," * 9 + "21.5" + "," * 25
     want += '"a, b"'
     got = _disk_lines(path)[1]

@@ -189,6 +189,10 @@ class _Zonotope:
     support: np.ndarray  # (F,) h(c)
     room: np.ndarray  # (F,) h(c) less the slack, above 0
     yaw_twice: np.ndarray  # (12,) 2 sigma_i y_i: what reversing motor i takes off its yaw entry
+    # (F, 12): how far reversing motor i moves facet c out, max(0, c.a_i') - max(0, c.a_i)
+    # (module doc); made once per spin pattern so a tick's reversal check is a row pick.
+    turn_gain: np.ndarray
+    per_room: np.ndarray  # (4, F): (normals / room).T, what _grant's common case multiplies by
 
 
 @dataclass(frozen=True)
@@ -203,6 +207,7 @@ class SpinState:
     streak: tuple[int, ...]  # per motor, >= 0: ticks in a row its reversal won; < 0: holding
     prices: np.ndarray  # (4,) last dual prices lambda: where the next speed solve starts
     cache: _Zonotope | None = None
+    warm: tuple[np.ndarray, bytes, np.ndarray, np.ndarray] | None = None  # see _solve_warm
 
     @classmethod
     def initial(cls) -> SpinState:
@@ -270,14 +275,15 @@ def _zonotope(model: FtModel, spins: np.ndarray, bound: np.ndarray) -> _Zonotope
     repeat = np.zeros(order.size, dtype=bool)
     repeat[1:] = np.all(np.abs(ranked[1:] - ranked[:-1]) < 1e-12, axis=1)
     keep = np.sort(order[~repeat & np.any(ranked != 0.0, axis=1)])
+    normals = normals[keep]
+    yaw_twice = 2.0 * spins * model.spin_yaw
+    now = normals @ a
+    turned = now - normals[:, :1] * yaw_twice
+    turn_gain = np.maximum(turned, 0.0) - np.maximum(now, 0.0)
+    room = _room(support[keep])
+    per_room = np.ascontiguousarray((normals / room[:, None]).T)
     return _Zonotope(
-        spins,
-        bound,
-        a,
-        normals[keep],
-        support[keep],
-        _room(support[keep]),
-        2.0 * spins * model.spin_yaw,
+        spins, bound, a, normals, support[keep], room, yaw_twice, turn_gain, per_room
     )
 
 
@@ -334,45 +340,60 @@ def _flat_facets(a: np.ndarray, bound: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 
 def _grant(
-    normals: np.ndarray, support: np.ndarray, room: np.ndarray, steps: np.ndarray
-) -> tuple[np.ndarray, float, np.ndarray]:
+    normals: np.ndarray,
+    support: np.ndarray,
+    room: np.ndarray,
+    steps: np.ndarray,
+    per_room: np.ndarray | None = None,
+) -> tuple[np.ndarray, float, np.ndarray, float]:
     """Shares of the layers (L, 4) in priority order in one zonotope (normals (F, 4), supports
-    (F,), room = supports less the slack): shares (L,), the reach of the wrench granted, and the
-    ratios q (F,) of the first layer cut short (else of the reach): the facets where q is
-    largest are those that stop it.
+    (F,), room = supports less the slack; per_room = (normals / room).T if already made): shares
+    (L,), the reach of the wrench granted, the ratios q (F,) of the first layer cut short (else
+    of the reach) and their largest: the facets where q is largest are those that stop it.
 
     Layer d gets alpha = min(1, min over c.d > 0 of (h(c) - c.w) / c.d), w the wrench granted to
     the layers before it; with q = c.d / (h(c) - c.w) that is 1 / max q. The common case, no layer
     cut, is checked on the partial sums at once; from the first cut layer on, layer by layer,
-    facets with c.d below a rounding tolerance left out (the layer slides along them).
+    facets with c.d below a rounding tolerance left out (the layer slides along them). Maxima by
+    argmax: a numpy max reduction costs several times more at this size.
     """
     if not steps.shape[0]:
-        return np.zeros(0), math.inf, np.zeros(support.shape)
-    partial = normals @ np.cumsum(steps, axis=0).T  # (F, L): c.(d_1 + ... + d_L)
-    over = np.max(partial / room[:, None], axis=0).tolist()
-    scales = np.ones(len(over))
-    limiting = None
+        return np.zeros(0), math.inf, np.zeros(support.shape), 0.0
+    if per_room is None:
+        per_room = (normals / room[:, None]).T
+    ratio = steps.cumsum(0) @ per_room  # (L, F): c.(d_1 + ... + d_L) / room
+    over = [float(row[row.argmax()]) for row in ratio]
     if max(over) <= 1.0:
-        used = partial[:, -1]
+        last = ratio[-1]  # q of the reach, but for facets the wrench does not reach (used ~ 0)
+        k = last.argmax()
+        top = float(last[k])
+        if top * room[k] > 1e-12:
+            return np.array([1.0] * len(over)), 1.0 / top, last, top
+        used = normals @ steps.sum(0)
+        scales = np.array([1.0] * len(over))
+        limiting, limiting_top = None, 0.0
     else:
+        scales = np.array([1.0] * len(over))  # np.ones costs more at this size
+        limiting, limiting_top = None, 0.0
         first = next(col for col, value in enumerate(over) if value > 1.0)
-        used = partial[:, first - 1] if first else np.zeros(support.shape)
+        used = normals @ steps[:first].sum(0)
         rises = normals @ steps[first:].T  # (F, L - first)
-        tol = (1e-12 * (1.0 + np.max(np.abs(steps[first:]), axis=1))).tolist()
+        tol = (1e-12 * (1.0 + np.abs(steps[first:]).max(1))).tolist()
         for col in range(len(over) - first):
             rise = rises[:, col]
             q = np.where(rise > tol[col], rise, 0.0) / np.maximum(support - used - _SLACK, 1e-30)
-            top = float(np.max(q))
+            top = float(q[q.argmax()])
             if top > 1.0:
                 scales[first + col] = 1.0 / top
                 used = used + rise / top
                 if limiting is None:
-                    limiting = q
+                    limiting, limiting_top = q, top
             else:
                 used = used + rise
     q = np.where(used > 1e-12, used, 0.0) / room
-    top = float(np.max(q))
-    return scales, (1.0 / top if top > 0.0 else math.inf), q if limiting is None else limiting
+    top = float(q[q.argmax()])
+    reach = 1.0 / top if top > 0.0 else math.inf
+    return (scales, reach, q, top) if limiting is None else (scales, reach, limiting, limiting_top)
 
 
 def _wins(
@@ -479,54 +500,48 @@ def allocate_ft(
     share 0. Returns the speeds, the shares, the achieved and unallocated wrench and the next state.
     """
     p = params or _DEFAULT_PARAMS
-    bound = _ALL_LIVE
-    if len(failed_motors):
-        bound = np.ones(N_MOTORS)
-        for motor in failed_motors:
-            bound[int(motor) - 1] = 0.0
+    bound = _bound(tuple(failed_motors)) if len(failed_motors) else _ALL_LIVE
     demands = np.array(layers, dtype=float).reshape(-1, 4)
     steps = demands / model.row_scale
     finite = None
-    if not np.isfinite(steps).all():
+    total = sum(steps.ravel().tolist())  # plain floats: a numpy reduction costs more here
+    if total - total != 0.0:  # an inf or a NaN somewhere
         finite = np.isfinite(steps).all(axis=1)
         steps[~finite] = 0.0
 
     spins = state.spins
     z = state.cache
     rebuilt = z is None or not (
-        z.spins.tobytes() == spins.tobytes()
+        (z.spins is spins or z.spins.tobytes() == spins.tobytes())
         and (z.bound is bound or z.bound.tobytes() == bound.tobytes())
     )
     if z is None or rebuilt:
         z = _zonotope(model, spins, bound)
     a = z.a
-    scales, reach, q = _grant(z.normals, z.support, z.room, steps)
+    scales, reach, q, top = _grant(z.normals, z.support, z.room, steps, z.per_room)
 
     # Reversals, one motor a tick at most (module doc). A candidate: slow, live, not holding, and
-    # reversing it moves out every facet that limits (those with the largest q): facet c moves by
-    # max(0, c.a_i') - max(0, c.a_i), c.a_i' = c.a_i - 2 sigma_i y_i c_0. One is tried, the one
-    # already scoring, else the one that moves them most. A tick that had to build its facets
-    # afresh tries none (so no tick pays for both).
+    # reversing it moves out every facet that limits (those with the largest q) by more than the
+    # margin (z.turn_gain). One is tried, the one already scoring, else the one that moves them
+    # most. A tick that had to build its facets afresh tries none (so no tick pays for both).
     cache: _Zonotope | None = z
-    slow = p.reverse_below * model.cap_radps
     old_streak = state.streak
     streak = [n + 1 if n < 0 else 0 for n in old_streak]
-    free = [
-        n >= 0 and abs(w) <= slow and live
-        for n, w, live in zip(old_streak, state.speeds_radps.tolist(), bound.tolist())
-    ]
-    top = float(np.max(q)) if q.size else 0.0
-    if not rebuilt and top > 0.0 and any(free):
-        limits = z.normals[q >= top * (1.0 - 1e-9)]
-        now = limits @ z.a
-        turned = now - limits[:, :1] * z.yaw_twice
-        gain = np.min(np.maximum(turned, 0.0) - np.maximum(now, 0.0), axis=0).tolist()
-        candidates = [i for i in range(N_MOTORS) if free[i] and gain[i] > p.margin]
+    if not rebuilt and top > 0.0:
+        limits = z.turn_gain[q >= top * (1.0 - 1e-9)]  # mostly one facet: no reduction then
+        gain = (limits[0] if limits.shape[0] == 1 else limits.min(0)).tolist()
+        slow, margin = p.reverse_below * model.cap_radps, p.margin
+        last = state.speeds_radps.tolist()
+        candidates = [
+            i
+            for i, g in enumerate(gain)
+            if g > margin and old_streak[i] >= 0 and abs(last[i]) <= slow and bound[i] > 0.0
+        ]
         if candidates:
             scoring = [i for i in candidates if old_streak[i] > 0]
             i = scoring[0] if scoring else max(candidates, key=lambda j: (gain[j], -j))
             trial, normals, support, cols, flat = _reversed(model, z, i)
-            t_scales, t_reach, _ = _grant(normals, support, _room(support), steps)
+            t_scales, t_reach, _, _ = _grant(normals, support, _room(support), steps)
             if not flat and _wins(t_scales, t_reach, scales, reach, p.reach_gain):
                 streak[i] = old_streak[i] + 1
                 if streak[i] >= p.persist_ticks:
@@ -538,18 +553,76 @@ def allocate_ft(
     if finite is not None:
         scales[~finite] = 0.0
 
-    lam, x, iterations = _solve(a, bound, scales @ steps, state.prices)
+    target = scales @ steps
+    warm = _solve_warm(a, bound, target, state.prices, state.warm)
+    if warm is None:
+        lam, x, iterations = _solve(a, bound, target, state.prices)
+        s = lam @ a
+        free = (s >= 0.0) & (s < bound)
+        jac = (a * free) @ a.T + _MU * np.eye(4)
+        ax = a @ x
+        next_warm = (a, free.tobytes(), np.linalg.inv(jac), ax)
+    else:
+        lam, x, ax = warm
+        iterations = 1
+        next_warm = (a, state.warm[1], state.warm[2], ax)
     speeds = spins * x * model.cap_radps + 0.0  # + 0.0: no -0.0 for a motor at rest
-    achieved = model.row_scale * (a @ x)
+    achieved = model.row_scale * ax
     return FtAllocation(
         speeds_radps=speeds,
         spins=spins,
         scales=tuple(scales.tolist()),
         wrench=achieved,
-        unallocated=demands.sum(axis=0) - achieved,
+        unallocated=sum(demands[1:], demands[0]) - achieved,  # row adds: no reduction
         iterations=iterations,
-        state=SpinState(spins, speeds, tuple(streak), lam, cache),
+        state=SpinState(spins, speeds, tuple(streak), lam, cache, next_warm),
     )
+
+
+_BOUNDS: dict[tuple[int, ...], np.ndarray] = {}
+
+
+def _bound(failed_motors: tuple[int, ...]) -> np.ndarray:
+    """b (12,): 1 for a live motor, 0 for a failed one; one read-only array per failed set, so
+    the facets' cache is checked by identity."""
+    bound = _BOUNDS.get(failed_motors)
+    if bound is None:
+        bound = np.ones(N_MOTORS)
+        for motor in failed_motors:
+            bound[int(motor) - 1] = 0.0
+        bound.flags.writeable = False
+        if len(_BOUNDS) < 4096:  # every failed set of 12 motors fits
+            _BOUNDS[failed_motors] = bound
+    return bound
+
+
+def _solve_warm(
+    a: np.ndarray,
+    bound: np.ndarray,
+    target: np.ndarray,
+    lam: np.ndarray,
+    warm: tuple[np.ndarray, bytes, np.ndarray, np.ndarray] | None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """The steady tick's speed solve: one Newton step with the last tick's inverse Jacobian.
+
+    warm = (A, free set, (A_F A_F^T + mu I)^-1, A x) of the last tick's solution. If the columns
+    are the same and the step ends with the same motors free, the whole step stayed in one piece
+    of the piecewise quadratic dual (each s_i is linear along it, each piece an interval), where
+    one Newton step is exact: it is what _solve would do from lam, without building and factoring
+    the Jacobian again. Returns (lam, x, A x), or None when that does not hold (then _solve)."""
+    if warm is None or warm[0] is not a:
+        return None
+    _, free, jinv, ax = warm
+    lam = lam + jinv @ (target - ax)
+    s = lam @ a
+    if ((s >= 0.0) & (s < bound)).tobytes() != free:
+        return None
+    x = np.minimum(np.maximum(s, 0.0), bound)
+    ax = a @ x
+    grad = target - ax
+    if float(grad @ grad) > _GRAD_TOL * _GRAD_TOL:
+        return None
+    return lam, x, ax
 
 
 def motor_speeds(speeds_radps: np.ndarray, cap_radps: float, curve: ThrustCurve) -> np.ndarray:
@@ -579,7 +652,7 @@ def can_hold(
     for heave in (force_n, -force_n):
         for yaw in (torque_nm, -torque_nm):
             steps = np.array([[0.0, 0.0, 0.0, heave], [yaw, 0.0, 0.0, 0.0]]) / model.row_scale
-            scales, _, _ = _grant(z.normals, z.support, z.room, steps)
+            scales, _, _, _ = _grant(z.normals, z.support, z.room, steps)
             if not bool(np.all(scales >= 1.0 - _SHARE_TOL)):
                 return False
     return True

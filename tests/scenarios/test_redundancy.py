@@ -1,0 +1,169 @@
+"""Issue 10 in the simulator: the fault-tolerant allocator uses the 12 motors' redundancy.
+
+Each scenario runs with `control.allocation: ft` put into its `config:` (the shipped default is
+the pair law); the plant's failed motors and a MOTOR_STATE command are added where a case asks.
+Figures come from the plant's true state in the telemetry CSV (true_x_m, true_depth_m,
+true_heading_deg), so each can be recomputed from the run's log.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from hw_sim.runner import run_scenario
+from hw_sim.scenario import SHIPPED_CONFIG, parse_scenario
+from tests.scenarios.runs import RUNS_DIR
+from zodiaq_fw.config import load_yaml
+from zodiaq_fw.logs import read_telemetry
+
+SEEDS = (1, 2, 3, 4, 5)
+SCENARIOS = Path(__file__).resolve().parents[2] / "hw_sim" / "scenarios"
+# Motors 4i+1..4i+4 on HAT i (config/zodiaq.yaml motors.wiring).
+HATS = {"hat0": (1, 2, 3, 4), "hat1": (5, 6, 7, 8), "hat2": (9, 10, 11, 12)}
+# SURFACE aims at safety.surface_depth_m (0.1 m), but the last few centimetres are beyond a
+# neutral robot (control/pilot.py SURFACE_HOLD_FORCE_N): it ends near this depth (m).
+SURFACE_END_M = 0.15
+
+
+def variant(
+    name: str,
+    allocation: str,
+    failed: tuple[int, ...] = (),
+    declared: tuple[int, ...] = (),
+    config: tuple[tuple[str, str, Any], ...] = (),
+    hat: str | None = None,
+) -> Any:
+    """The shipped scenario `name` with the allocator chosen, the plant's motors `failed`
+    (flagellum gone), those `declared` failed by command at 0 s, config keys (section, key,
+    value) and the HAT its fault unplugs."""
+    path = SCENARIOS / f"{name}.yaml"
+    data = load_yaml(path.read_bytes(), str(path))
+    tag = [allocation, *(f"m{m}" for m in failed), *(f"{k}-{v}" for _, k, v in config)]
+    data["name"] = "-".join([name, *tag, *([hat] if hat else [])])
+    overrides: dict[str, dict[str, Any]] = {"control": {"allocation": allocation}}
+    for section, key, value in config:
+        overrides.setdefault(section, {})[key] = value
+    data["config"] = overrides
+    if failed:
+        data["plant"] = {**(data.get("plant") or {}), "failed_motors": list(failed)}
+    declare = [{"at_s": 0, "cmd": "motor_state", "motor": m, "state": "failed"} for m in declared]
+    data["commands"] = declare + list(data["commands"])
+    if hat is not None:
+        for event in data["events"]:
+            event["fault"]["device"] = hat
+    return parse_scenario(data, str(path), SHIPPED_CONFIG)
+
+
+@cache
+def run(
+    name: str,
+    seed: int,
+    allocation: str = "ft",
+    failed: tuple[int, ...] = (),
+    declared: tuple[int, ...] = (),
+    config: tuple[tuple[str, str, Any], ...] = (),
+    hat: str | None = None,
+) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    scn = variant(name, allocation, failed, declared, config, hat)
+    summary = run_scenario(scn, seed=seed, log_dir=RUNS_DIR / "redundancy")
+    return summary, read_telemetry(summary["log"])
+
+
+def speed_mps(log: dict[str, np.ndarray], from_s: float, heading_deg: float = 0.0) -> float:
+    """Mean speed (m/s) from from_s to the end along the compass heading heading_deg (the
+    mission x of a run started there: world (sin h, cos h) in ENU, model.md 1)."""
+    t = log["t_s"]
+    i0 = int(np.searchsorted(t, from_s))
+    h = math.radians(heading_deg)
+    moved = math.sin(h) * (log["true_x_m"][-1] - log["true_x_m"][i0]) + math.cos(h) * (
+        log["true_y_m"][-1] - log["true_y_m"][i0]
+    )
+    return float(moved / (t[-1] - t[i0]))
+
+
+def held_errors(log: dict[str, np.ndarray], from_s: float) -> tuple[float, float]:
+    """Largest |true depth - depth setpoint| (m) and |true heading - heading setpoint| (deg)
+    from from_s on, over the ticks where each setpoint is held."""
+    after = log["t_s"] >= from_s
+    depth = np.abs(log["true_depth_m"] - log["depth_sp_m"])[after]
+    heading = log["true_heading_deg"] - log["heading_sp_deg"]
+    heading = np.abs((heading + 180.0) % 360.0 - 180.0)[after]
+    depth, heading = depth[np.isfinite(depth)], heading[np.isfinite(heading)]
+    return float(depth.max(initial=0.0)), float(heading.max(initial=0.0))
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_redundancy_experiment_m5_declared(seed: int) -> None:
+    """The paper's experiment: straight at a command beyond the thrust limit, full robot and
+    M5's flagellum gone, declared failed at the start (the scenario's motor_state command)."""
+    _, full = run("straight", seed)
+    _, m5 = run("straight-m5-failed", seed)
+    full_v, m5_v = speed_mps(full, 10.0), speed_mps(m5, 10.0)
+    assert m5_v >= 0.030 and m5_v >= 0.75 * full_v, f"M5 {m5_v:.4f} vs full {full_v:.4f} m/s"
+    assert int(m5["failed_mask"][-1]) == 1 << 4, "M5 (bit 4) is reported failed, no other"
+    assert np.all(m5["thr_5"][m5["t_s"] > 2.0] == 0.0), "M5 is left out once declared"
+    depth, heading = held_errors(m5, 10.0)
+    assert depth <= 0.03 and heading <= 5.0, (depth, heading)
+
+
+@pytest.mark.parametrize("motor", range(1, 13))
+def test_square_with_any_one_motor_failed(motor: int) -> None:
+    summary, log = run("square", 1, failed=(motor,), declared=(motor,))
+    depth, heading = held_errors(log, 10.0)
+    assert depth <= 0.03 and heading <= 6.0, f"M{motor}: {depth:.4f} m, {heading:.2f} deg"
+    assert summary["max_throttle"] <= 0.8 + 1e-9
+    assert np.all(log[f"thr_{motor}"][log["t_s"] > 2.0] == 0.0), "a failed motor is never driven"
+
+
+@pytest.mark.parametrize("hat", sorted(HATS))
+@pytest.mark.parametrize("action", ["surface", "continue"])
+def test_a_lost_hat(hat: str, action: str) -> None:
+    """A HAT unplugged at 30 s for good (1.5 m deep): its four motors are left out. With
+    hat_lost_action: continue and eight motors that can still hold (HATs 0x60 and 0x62), depth
+    and heading hold on; else the robot surfaces (SURFACE leaves the heading free, by design)
+    without sinking first, and ends within 5 cm of where SURFACE ends."""
+    config = (("safety", "hat_lost_action", action),)
+    summary, log = run("failsafe-motor-hat-lost", 1, config=config, hat=hat)
+    lost = int(log["failed_mask"][-1])
+    assert lost == sum(1 << (m - 1) for m in HATS[hat]), f"failed_mask {lost:#x}"
+    assert np.all(np.array([log[f"thr_{m}"][-1] for m in HATS[hat]]) == 0.0)
+    (firing,) = summary["failsafes"]
+    assert firing["kind"] == "motor_hat_lost", firing
+    if action == "continue" and hat != "hat1":
+        assert firing["action"] == "NONE", firing
+        depth, heading = held_errors(log, 5.0)
+        assert depth <= 0.05 and heading <= 10.0, f"{hat}: {depth:.4f} m, {heading:.2f} deg"
+        return
+    assert firing["action"] == "SURFACE", firing  # 0x61's eight cannot hold: surfaces anyway
+    after = log["t_s"] >= 30.0
+    assert log["true_depth_m"][after].max() <= 1.5 + 0.05, "sank after the loss"
+    assert log["true_depth_m"][-1] <= SURFACE_END_M + 0.05, log["true_depth_m"][-1]
+
+
+def figures(seeds: tuple[int, ...] = SEEDS) -> None:
+    """The issue's figures for both allocators (not a test: python -m tests.scenarios.
+    test_redundancy). Speeds along the mission x from 10 s; errors from 10 s on."""
+    for allocation in ("pairs", "ft"):
+        for seed in seeds:
+            _, full = run("straight", seed, allocation)
+            _, m5 = run("straight-m5-failed", seed, allocation)
+            full_v, m5_v = speed_mps(full, 10.0), speed_mps(m5, 10.0)
+            depth, heading = held_errors(m5, 10.0)
+            turn, _ = run("heading-step-180", seed, allocation)
+            (step,) = turn["steps"]
+            print(
+                f"{allocation:<5} seed {seed}: straight {full_v:.4f} m/s, M5 failed {m5_v:.4f} m/s"
+                f" ({100 * m5_v / full_v:.1f} %), M5 depth err {depth:.4f} m, heading err"
+                f" {heading:.2f} deg; 180 deg turn settles in {step['settle_s']} s"
+                f" (overshoot {step['overshoot']} deg)"
+            )
+
+
+if __name__ == "__main__":
+    figures()
