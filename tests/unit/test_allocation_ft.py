@@ -11,6 +11,7 @@ from zodiaq_fw.control.allocation_ft import (
     FtModel,
     SpinParams,
     SpinState,
+    _solve,
     allocate_ft,
     motor_speeds,
 )
@@ -336,3 +337,24 @@ def test_initial_spins_are_the_pair_laws() -> None:
     state = SpinState.initial()
     assert np.array_equal(state.spins, np.repeat(PAIR_SPIN_SIGNS, 2))
     assert np.all(state.speeds_radps == 0.0)
+
+
+def test_the_steady_tick_solves_as_the_full_newton_solve() -> None:
+    """The one-step warm solve (same free motors as the tick before) gives what _solve gives."""
+    rng = np.random.default_rng(3)
+    state = SpinState.initial()
+    warm_ticks = 0
+    for k in range(300):
+        layers = [np.array([0.0, 0.0, 0.0, 0.02 + 0.002 * math.sin(k / 9.0)])]
+        layers.append(np.array([0.001, 0.0, 0.0, 0.0]) + 1e-5 * rng.normal(size=4))
+        result = allocate_ft(MODEL, layers, state)
+        cold = _solve(
+            MODEL.columns(result.spins),
+            np.ones(12),
+            np.array(result.scales) @ (np.array(layers) / MODEL.row_scale),
+            np.zeros(4),
+        )[1]
+        np.testing.assert_allclose(np.abs(result.speeds_radps) / CAP_RADPS, cold, atol=1e-9)
+        warm_ticks += result.iterations == 1 and state.warm is not None
+        state = result.state
+    assert warm_ticks > 250, f"want the warm path in the steady state, got {warm_ticks} of 300"

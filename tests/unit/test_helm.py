@@ -23,6 +23,8 @@ from zodiaq_fw.link.commands import (
     MissionId,
     MissionStartCommand,
     MotorsCommand,
+    MotorStateCommand,
+    MotorStateKind,
     NakReason,
     StopCommand,
     SurfaceCommand,
@@ -209,3 +211,24 @@ def test_an_unclean_restart_fired_by_the_caller_surfaces() -> None:
     h.fire(FailsafeKind.UNCLEAN_RESTART, Action.SURFACE, "restarted at 1.80 m", 0.0)
     sp = h.step(0.05, est(1.8), snap(0.05))
     assert sp.mode is Mode.SURFACE and [f.kind for f in h.firings] == [FailsafeKind.UNCLEAN_RESTART]
+
+
+def test_motor_state_declares_failed_motors_in_any_mode_and_under_a_failsafe() -> None:
+    h, _ = helm()
+    failed = MotorStateCommand(5, MotorStateKind.FAILED)
+    assert h.execute(failed, 0.0, est(), snap()) is None, "IDLE at the surface: accepted"
+    assert h.failed_motors == {5} and h.take_notes() == [
+        "M5 declared failed: left out of the allocation"
+    ]
+    assert h.execute(failed, 0.1, est(), snap()) is None and h.take_notes() == [], "no change"
+    h.step(1.0, est(), snap(1.0, hull_rh_pct=90.0))  # a leak: SURFACE has the helm
+    assert h.safety.action is Action.SURFACE
+    assert h.execute(MotorStateCommand(7, MotorStateKind.FAILED), 1.1, est(), snap(1.1)) is None
+    assert h.execute(MotorStateCommand(5, MotorStateKind.OK), 1.2, est(), snap(1.2)) is None
+    assert h.failed_motors == {7}
+    bad = MotorStateCommand(13, MotorStateKind.FAILED)
+    assert h.execute(bad, 1.3, est(), snap(1.3)) is NakReason.OUT_OF_RANGE
+    assert h.execute(MotorStateCommand(2.5, MotorStateKind.OK), 1.4, est(), snap(1.4)) is (
+        NakReason.BAD_VALUE
+    )
+    assert h.failed_motors == {7}

@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from zodiaq_fw.control.allocation_ft import FtModel
 from zodiaq_fw.control.controllers import CascadeAxis, CascadeGains
 from zodiaq_fw.control.modes import Mode, Setpoints
 from zodiaq_fw.control.pilot import Estimate, Pilot, PilotParams
@@ -37,8 +38,9 @@ HEADING_GAINS = CascadeGains(
 ZEROS = (0.0,) * 12
 
 
-def _pilot() -> Pilot:
+def _pilot(ft: bool = False) -> Pilot:
     mixing = PairMixingModel.build(face_normals_rule(), K_F, K_Q, CM_OFFSET_M)
+    model = FtModel.build(face_normals_rule(), K_F, K_Q, CM_OFFSET_M, CAP_RADPS) if ft else None
     return Pilot(
         PilotParams(
             mixing=mixing,
@@ -48,6 +50,7 @@ def _pilot() -> Pilot:
             thrust_curve="quadratic",
             depth=DEPTH_GAINS,
             heading=HEADING_GAINS,
+            ft=model,
         )
     )
 
@@ -245,3 +248,29 @@ def test_planar_accel_in_the_mission_frame_at_a_tilt() -> None:
     got = math.degrees(math.atan2(fz, -fy))
     assert abs(fx) < 1e-9 and fy < 0.0, f"want F_B in the body y-z plane, -y, got {(fx, fy, fz)}"
     assert got == pytest.approx(10.0, abs=1e-6), f"want 10 deg tilt of the force, got {got}"
+
+
+@pytest.mark.parametrize("ft", [False, True], ids=["pairs", "ft"])
+def test_failed_motors_are_never_driven_and_the_wrench_is_the_plants(ft: bool) -> None:
+    pilot = _pilot(ft)
+    pilot.set_failed([5, 2, 5])
+    assert pilot.failed == (2, 5)
+    for _ in range(40):  # a depth error, a heading error and a planar push, several ticks
+        out = pilot.step(0.05, _estimate(1.2, 10.0), _setpoints(accel_xy=(0.004, 0.002)))
+        assert out.throttles[1] == 0.0 and out.throttles[4] == 0.0, out.throttles
+        assert max(abs(t) for t in out.throttles) <= CAP + 1e-12
+    if ft:  # the fault-tolerant allocator's wrench is what the motors it drives make
+        np.testing.assert_allclose(_plant_wrench(out.throttles), out.wrench, atol=1e-9)
+    total = np.array(out.wrench) + np.array(out.unallocated)
+    assert total[3] == pytest.approx(-out.depth_force_n, abs=0.02 * abs(out.depth_force_n))
+
+
+def test_reset_keeps_the_spins_so_motors_do_not_chatter() -> None:
+    pilot = _pilot(ft=True)
+    for _ in range(200):  # a big heading error: the allocator reverses motors for yaw
+        pilot.step(0.05, _estimate(1.0, 60.0), _setpoints(heading_deg=0.0))
+    spins = pilot._spins.spins.copy()
+    assert not np.array_equal(spins, np.repeat([1.0, -1.0] * 3, 2)), "some motor reversed"
+    pilot.reset()
+    pilot.off()
+    assert np.array_equal(pilot._spins.spins, spins)

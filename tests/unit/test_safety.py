@@ -186,3 +186,24 @@ def test_prearm_names_the_first_failed_check() -> None:
 
 def test_failsafe_bits_fit_the_status_mask() -> None:
     assert max(FailsafeKind) < 16 and len({k.label for k in FailsafeKind}) == len(FailsafeKind)
+
+
+@pytest.mark.parametrize(
+    ("action", "holdable", "want"),
+    [
+        ("surface", True, Action.SURFACE),
+        ("continue", False, Action.SURFACE),
+        ("continue", True, Action.NONE),
+    ],
+)
+def test_a_lost_hat_may_be_flown_on_when_the_rest_hold(
+    action: str, holdable: bool, want: Action
+) -> None:
+    safety = Safety(dataclasses.replace(CFG, hat_lost_action=action))
+    lost = {"hats_lost": (0x60,), "hats_lost_holdable": holdable}
+    (fired,) = safety.update(snap(101.0, **lost))
+    assert fired.kind is FailsafeKind.MOTOR_HAT_LOST and fired.action is want, fired
+    assert safety.mask == 1 << FailsafeKind.MOTOR_HAT_LOST, "reported either way"
+    if want is Action.NONE:  # another HAT lost, the rest no longer hold: it surfaces then
+        (worse,) = safety.update(snap(102.0, hats_lost=(0x60, 0x62)))
+        assert worse.action is Action.SURFACE, worse

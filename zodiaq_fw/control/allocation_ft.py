@@ -282,9 +282,7 @@ def _zonotope(model: FtModel, spins: np.ndarray, bound: np.ndarray) -> _Zonotope
     turn_gain = np.maximum(turned, 0.0) - np.maximum(now, 0.0)
     room = _room(support[keep])
     per_room = np.ascontiguousarray((normals / room[:, None]).T)
-    return _Zonotope(
-        spins, bound, a, normals, support[keep], room, yaw_twice, turn_gain, per_room
-    )
+    return _Zonotope(spins, bound, a, normals, support[keep], room, yaw_twice, turn_gain, per_room)
 
 
 def _room(support: np.ndarray) -> np.ndarray:
@@ -489,7 +487,7 @@ def _solve(
 
 def allocate_ft(
     model: FtModel,
-    layers: Sequence[np.ndarray],
+    layers: Sequence[Sequence[float] | np.ndarray],
     state: SpinState,
     failed_motors: Sequence[int] = (),
     params: SpinParams | None = None,
@@ -554,8 +552,9 @@ def allocate_ft(
         scales[~finite] = 0.0
 
     target = scales @ steps
-    warm = _solve_warm(a, bound, target, state.prices, state.warm)
-    if warm is None:
+    prev = state.warm
+    warm = _solve_warm(a, bound, target, state.prices, prev)
+    if warm is None or prev is None:
         lam, x, iterations = _solve(a, bound, target, state.prices)
         s = lam @ a
         free = (s >= 0.0) & (s < bound)
@@ -565,7 +564,7 @@ def allocate_ft(
     else:
         lam, x, ax = warm
         iterations = 1
-        next_warm = (a, state.warm[1], state.warm[2], ax)
+        next_warm = (a, prev[1], prev[2], ax)
     speeds = spins * x * model.cap_radps + 0.0  # + 0.0: no -0.0 for a motor at rest
     achieved = model.row_scale * ax
     return FtAllocation(
