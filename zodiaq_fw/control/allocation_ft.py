@@ -1,7 +1,8 @@
 """Fault-tolerant allocation: the 12 motors one by one, each with its own speed and spin direction.
 
-docs/model.md sections 3-4. Pure code, not yet the pilot's default (the pilot uses allocation.py's
-pair law); the pilot would call allocate_ft with the same layers and keep the returned SpinState.
+docs/model.md sections 3-4. Pure code; the pilot calls allocate_ft with its layers when the
+config says `control.allocation: ft` (the default is still allocation.py's pair law) and keeps
+the returned SpinState.
 
 Model (body frame B, moments about the CM, linear thrust model units as in allocation.py).
 Motor i runs at the signed speed omega_i = sigma_i m_i: spin sigma_i = +-1, magnitude
