@@ -430,6 +430,12 @@ class Daemon:
         text = "".join(f"{m}\n" for m in sorted(motors))
         replace_durably(self.state_dir / FAILED_MOTORS_FILE, text.encode())
 
+    async def _keep_failed(self, motors: frozenset[int]) -> None:
+        try:
+            await self._file_io(self._save_failed_motors, motors)
+        except OSError as err:
+            self._event("fault", f"cannot keep the failed motors: {err}", level="warning")
+
     def _update_failed(self, hats_lost: tuple[int, ...]) -> None:
         """The failed motors (declared, and those of lost HATs) to the pilot, logged; a change
         of the declared ones kept in FAILED_MOTORS_FILE. Identity checks: the helm replaces its
@@ -437,7 +443,7 @@ class Daemon:
         declared = self.helm.failed_motors
         if declared is not self._declared_kept:
             self._declared_kept = declared
-            self._spawn(self._file_io(self._save_failed_motors, declared))
+            self._spawn(self._keep_failed(declared))
         failed = declared
         for address in hats_lost:
             failed = failed | self._hat_motors.get(address, frozenset())
