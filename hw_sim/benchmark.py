@@ -4,7 +4,7 @@
 
 One line per run: the scenario's figures, the realtime factor, the firmware's microseconds per
 control tick with the simulator's own time taken out, thread hops per tick (calls through the
-platform's bus worker: run_in_executor round trips on the robot) and, when the summary has them,
+platform's bus worker: round trips to the bus thread on the robot) and, when the summary has them,
 the bus figures. hw_sim/tick_meter.py says what the firmware time does and does not hold; the
 realtime factor is the metered run's (the meter's wrappers cost it a few per cent). A thread hop
 is costed apart: one round trip through the robot's own bus worker thread, measured here.
