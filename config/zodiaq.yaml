@@ -119,3 +119,17 @@ safety:                         # failsafes; each names its cause in the status 
   max_accel_s: 120.0            # s, an accel command without a duration ends after this
   max_direct_s: 120.0           # s, DIRECT (motors command) throttles end after this unless renewed
   zero_max_age_s: 21600.0       # s (6 h), an older depth zero fails the pre-arm check
+
+camera:                         # PiCamera through picamera2 (README: Camera); hw_sim renders the pool
+  enabled: true                 # false: no camera; camera commands are NAKed UNSUPPORTED
+  face: 3                       # hull face it looks out of (M1..M12, model.md 2): an upper side face,
+                                # 26.6 deg above the horizon (the top face M1 sees only the surface)
+  roll_deg: 0.0                 # deg, image turned about the face normal (0: image up towards body +z)
+  offset_m: 0.09                # m, optical centre along the face normal from the GC (inside the face)
+  hfov_deg: 102.0               # deg, horizontal field of view (Camera Module 3 Wide)
+  resolution: [320, 180]        # px, video and stills (low resolution, as in the paper)
+  fps: 15.0                     # 1/s, video frame rate
+  exposure_us: null             # us, fixed exposure time; null = automatic
+  segment_s: 60.0               # s, a recording is cut into files this long
+  min_free_mb: 500.0            # MB, recording refuses to start, and stops, below this free disk
+  media_dir: /var/lib/zodiaq/media  # segments (.h264 + .pts + .json) and stills (.jpg)

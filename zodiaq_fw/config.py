@@ -458,6 +458,75 @@ class LoggingConfig:
 
 
 @dataclass(frozen=True, kw_only=True)
+class CameraConfig:
+    """The PiCamera behind one hull face (picamera2 on the robot; hw_sim renders the pool)."""
+
+    enabled: bool = field(default=True, metadata=_meta(doc="false: no camera (commands NAKed)"))
+    face: int = field(
+        default=3,
+        metadata=_meta(
+            doc="hull face the camera looks out of, M1..M12 (model.md 2)", min=1, max=12
+        ),
+    )
+    roll_deg: float = field(
+        default=0.0,
+        metadata=_meta(
+            doc="turn of the image about the face normal (0: image up towards body +z)",
+            unit="deg",
+            min=-180.0,
+            max=180.0,
+        ),
+    )
+    offset_m: float = field(
+        default=0.09,
+        metadata=_meta(
+            doc="optical centre along the face normal from the GC", unit="m", min=0.0, max=0.2
+        ),
+    )
+    hfov_deg: float = field(
+        default=102.0,
+        metadata=_meta(
+            doc="horizontal field of view (Camera Module 3 Wide: 102)",
+            unit="deg",
+            min=10.0,
+            max=170.0,
+        ),
+    )
+    resolution: tuple[int, int] = field(
+        default=(320, 180),
+        metadata=_meta(doc="video and still size, width height", unit="px", min=16, max=4608),
+    )
+    fps: float = field(
+        default=15.0, metadata=_meta(doc="video frame rate", unit="1/s", min=0.5, max=60.0)
+    )
+    exposure_us: int | None = field(
+        default=None,
+        metadata=_meta(
+            doc="fixed exposure time; null = automatic", unit="us", min=100, max=1_000_000
+        ),
+    )
+    segment_s: float = field(
+        default=60.0,
+        metadata=_meta(
+            doc="a recording is cut into files this long", unit="s", min=5.0, max=3600.0
+        ),
+    )
+    min_free_mb: float = field(
+        default=500.0,
+        metadata=_meta(
+            doc="recording refuses to start, and stops, below this much free disk",
+            unit="MB",
+            min=0.0,
+            max=100_000.0,
+        ),
+    )
+    media_dir: str = field(
+        default="/var/lib/zodiaq/media",
+        metadata=_meta(doc="where segments and stills are written", min_len=1),
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
 class SafetyConfig:
     """Failsafe limits and timers."""
 
@@ -632,6 +701,9 @@ class Config:
     link: LinkConfig = field(metadata=_meta(doc="acoustic link"))
     logging: LoggingConfig = field(metadata=_meta(doc="logs"))
     safety: SafetyConfig = field(metadata=_meta(doc="failsafe limits"))
+    camera: CameraConfig = field(
+        default_factory=CameraConfig, metadata=_meta(doc="PiCamera (optional section)")
+    )
 
 
 # ----------------------------------------------------------------------------------------- errors

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from zodiaq_fw.camera import Camera
 from zodiaq_fw.command_link import CommandLink
 from zodiaq_fw.config import Config, config_to_dict
 from zodiaq_fw.control.compass_cal import CompassCal, CompassFit
@@ -91,6 +92,8 @@ HAT_PARTS = ("hat0", "hat1", "hat2")
 # Every part whose faults are reported (once each way) and whose health is logged.
 PARTS = ("ms5837", "bno055", "sht31", *HAT_PARTS, "modem", "motors", "telemetry")
 MIB = 1 << 20
+# Longest wait for the camera to close its segment at shutdown (after the motors), s.
+CAMERA_CLOSE_S = 5.0
 
 
 def command_limits(cfg: Config) -> CommandLimits:
@@ -162,11 +165,20 @@ class Daemon:
         self.platform = platform
         self.run_dir = run_dir
         self.tick_observers: list[TickObserver] = []
+        self.camera = Camera(
+            cfg.camera,
+            platform.camera,
+            platform.camera_worker,
+            platform.wall_time,
+            self._event,
+            absent=platform.camera_absent,
+        )
         self.helm = Helm(
             command_limits(cfg),
             cfg.safety,
             zero_depth=self._zero_depth_here,
             compass=lambda: self.estimator.compass,
+            camera=self.camera.request,
         )
         self.link: CommandLink | None = None
         self.pilot = Pilot(pilot_params(cfg))
@@ -182,6 +194,8 @@ class Daemon:
         self._last_out: PilotOutput | None = None
         self._ready_s: float | None = None
         self.ready = asyncio.Event()  # set once depth and heading estimates exist
+        self._ticking = asyncio.Event()  # set by the first control tick (the camera waits for it)
+        self._camera_job: asyncio.Task[None] | None = None
         self.failsafe_log: list[dict[str, Any]] = []  # {at_s (loop time), kind, action, cause}
         self.exit_reason = ""  # why run() returned non-zero, one line
         self._stop = asyncio.Event()
@@ -263,6 +277,7 @@ class Daemon:
                 asyncio.create_task(self._control_task()),
             ]
             self.watchdog.start()
+            self._camera_job = asyncio.create_task(self._run_camera())
             stop_wait = asyncio.create_task(self._stop.wait())
             done, _ = await asyncio.wait([*tasks, stop_wait], return_when=asyncio.FIRST_COMPLETED)
             stop_wait.cancel()
@@ -294,6 +309,11 @@ class Daemon:
         stopping began, so no tick can restart them), then every task, then the logs."""
         if not self._killed:
             await self._stop_motors()
+        if self._camera_job is not None:
+            self._camera_job.cancel()
+            await asyncio.gather(self._camera_job, return_exceptions=True)
+            if not self._killed:
+                await self._stop_camera()
         for task in [*tasks, *self._background]:
             task.cancel()
         await asyncio.gather(*tasks, *self._background, return_exceptions=True)
@@ -310,6 +330,18 @@ class Daemon:
                 record.close()
             except OSError as err:  # a full card: the journal still has it
                 log.error("closing %s: %s", record.path, err)
+
+    async def _run_camera(self) -> None:
+        """The camera starts once the control loop runs (a slow or failing camera never holds
+        up the motors or the sensors)."""
+        await self._ticking.wait()
+        await self.camera.run()
+
+    async def _stop_camera(self) -> None:
+        try:
+            await asyncio.wait_for(self.camera.close(), CAMERA_CLOSE_S)
+        except TimeoutError:
+            self._event("fault", "camera did not close its segment in time", level="error")
 
     async def _start_motors(self) -> None:
         missing = await self.motors.start()
@@ -609,6 +641,7 @@ class Daemon:
     async def _tick(self, now: float, dt_s: float, late_s: float = 0.0) -> None:
         """One control tick at loop time now, dt_s after the last; late_s after it was due."""
         self.watchdog.feed()
+        self._ticking.set()
         if self.watchdog.take_trip():
             self._loop_stalled = True
         vert_accel = self._last_out.vertical_accel_mps2 if self._last_out else 0.0
@@ -706,6 +739,8 @@ class Daemon:
             mode=self.helm.mode_code,
             failsafes=self.helm.safety.mask,
             supply_v=self.link.supply_v if self.link else None,
+            recording=self.camera.recording,
+            camera_fault=bool(self.camera.fault),
         )
 
     def _hats_lost(self, now: float) -> tuple[int, ...]:
@@ -763,6 +798,7 @@ class Daemon:
             "fs_action": self.helm.safety.action.name,
             "driven_mask": sum(bit for bit, t in zip(_MOTOR_BITS, driven) if math.isfinite(t)),
             "tick_late_ms": 1000.0 * late_s,
+            "camera_recording": int(self.camera.recording),
             **self._health_row(now),
         }
         row.update(zip(_THROTTLE_COLUMNS, throttles))

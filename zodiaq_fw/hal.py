@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, TypeVar
 
+from zodiaq_fw.camera import CameraBackend
 from zodiaq_fw.config import Config
 from zodiaq_fw.control.compass_cal import CompassCal
 from zodiaq_fw.control.depth_zero import DepthZero
@@ -78,10 +79,15 @@ class Platform:
     truth: TruthSource | None = None  # simulator only: extra log columns of true state
     truth_columns: tuple[str, ...] = field(default=())
     wall_time: Callable[[], float] = time.time  # Unix s: ages that outlive a process (depth zero)
+    camera: CameraBackend | None = None  # None: no camera (camera_absent says why)
+    camera_worker: BusWorker = field(default_factory=lambda: InlineBusWorker())
+    camera_absent: str = "no camera on this platform"
 
 
 def pi_platform(cfg: Config) -> Platform:
-    """The robot: /dev/i2c-N through smbus2, one worker thread for the bus."""
+    """The robot: /dev/i2c-N through smbus2, one worker thread for the bus, one for files and
+    one for the camera (picamera2 is imported when the camera is opened, not here)."""
+    from zodiaq_fw.drivers.camera import Picamera2Camera
     from zodiaq_fw.drivers.i2c_linux import LinuxI2C
 
     bus = LinuxI2C(cfg.sensors.i2c_bus)
@@ -91,6 +97,8 @@ def pi_platform(cfg: Config) -> Platform:
         worker=ThreadBusWorker("i2c"),
         modem_port=cfg.link.serial_port,
         file_worker=ThreadBusWorker("files"),
+        camera=Picamera2Camera(cfg.camera),
+        camera_worker=ThreadBusWorker("camera"),
     )
 
 

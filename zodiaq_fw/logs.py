@@ -55,13 +55,15 @@ TELEMETRY_COLUMNS: tuple[str, ...] = (
     *(f"health_{part}" for part in ("ms5837", "bno055", "sht31", "hat0", "hat1", "hat2", "modem")),
     "driven_mask",
     "tick_late_ms",
+    "camera_recording",
 )
 """Columns every telemetry CSV starts with; thr_i = omega_i / omega_max of motor Mi (signed), as
 commanded. failsafes: bitmask of latched failsafes (control/safety.py FailsafeKind bits);
 fs_action: the strongest failsafe action in force (NONE, SURFACE, ...); health_<part>: 0 ok,
 1 degraded (stale or recovering), 2 lost; driven_mask: bit i set when motor M(i+1)'s last write
 reached its HAT (what was really driven); tick_late_ms: how long after it was due the tick
-started (a tick that cannot keep its rate shows here)."""
+started (a tick that cannot keep its rate shows here); camera_recording: 1 while the camera
+records."""
 
 TRUTH_COLUMNS: tuple[str, ...] = (
     "true_x_m",

@@ -102,9 +102,11 @@ STATUSES = st.builds(
     Status,
     depth_m=st.none() | grid(0, 0xFFFE, 1000),
     heading_deg=st.none() | grid(0, 35999, 100),
-    mode=st.integers(0, 255),
+    mode=st.integers(0, 63),
     failsafes=st.integers(0, 0xFFFF),
     supply_v=st.none() | grid(0, 0xFFFE, 100),
+    recording=st.booleans(),
+    camera_fault=st.booleans(),
 )
 REASONS = st.none() | st.sampled_from(NakReason)
 HISTORIES = st.integers(0, 8).flatmap(
@@ -171,7 +173,7 @@ def test_reply_layout_is_the_documented_one() -> None:
         (MissionAbortCommand(), 8),
         (ZeroDepthCommand(), 8),
         (MissionStartCommand(MissionId.CRAWL), 9),
-        (CameraCommand(CameraAction.START), 9),
+        (CameraCommand(CameraAction.RECORD), 9),
         (CalibrateCommand(CalibrationKind.COMPASS), 9),
         (DepthCommand(2.5), 10),
         (HeadingCommand(359.99), 10),

@@ -42,12 +42,12 @@ def _cells(path: Path, line: int) -> dict[str, str]:
     return dict(zip(lines[0].split(","), lines[line].split(","), strict=True))
 
 
-def test_columns_are_the_documented_35() -> None:
-    assert len(TELEMETRY_COLUMNS) == 35, f"want 35 columns, got {len(TELEMETRY_COLUMNS)}"
+def test_columns_are_the_documented_36() -> None:
+    assert len(TELEMETRY_COLUMNS) == 36, f"want 36 columns, got {len(TELEMETRY_COLUMNS)}"
     assert TELEMETRY_COLUMNS[10] == "thr_1" and TELEMETRY_COLUMNS[21] == "thr_12"
     assert TELEMETRY_COLUMNS[22:26] == ("temp_c", "rh_pct", "failsafes", "fs_action")
     assert TELEMETRY_COLUMNS[26] == "health_ms5837" and TELEMETRY_COLUMNS[32] == "health_modem"
-    assert TELEMETRY_COLUMNS[-2:] == ("driven_mask", "tick_late_ms")
+    assert TELEMETRY_COLUMNS[-3:] == ("driven_mask", "tick_late_ms", "camera_recording")
 
 
 def test_header_is_written_and_on_disk_at_once(tmp_path: Path) -> None:
@@ -80,8 +80,8 @@ def test_row_formatting(tmp_path: Path) -> None:
             },
         )
         assert log.rows_written == 1
-    # thr_5..thr_12 empty, then rh_pct and the 11 failsafe/health/driven/late columns empty.
-    want = "12.346,HOLD,1.23457,,359.988,,,,1.5e-07,,,,-0.8,0" + "," * 9 + "21.5" + "," * 13
+    # thr_5..thr_12 empty, then rh_pct and the 12 failsafe/health/driven/late/camera columns empty.
+    want = "12.346,HOLD,1.23457,,359.988,,,,1.5e-07,,,,-0.8,0" + "," * 9 + "21.5" + "," * 14
     want += '"a, b"'
     got = _disk_lines(path)[1]
     assert got == want, f"want {want!r}, got {got!r}"

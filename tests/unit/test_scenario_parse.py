@@ -321,7 +321,7 @@ FORMS = [
     ({"cmd": "zero-depth"}, ZeroDepthCommand()),
     ({"cmd": "Zero_Depth"}, ZeroDepthCommand()),
     ({"cmd": "camera", "action": "still"}, CameraCommand(CameraAction.STILL)),
-    ({"cmd": "camera", "action": "start"}, CameraCommand(CameraAction.START)),
+    ({"cmd": "camera", "action": "record"}, CameraCommand(CameraAction.RECORD)),
 ]
 
 
@@ -341,7 +341,7 @@ COMMAND_BAD = [
     ({"cmd": "depth", "depth_m": 1, "heading_deg": 3}, "commands[0].heading_deg: unknown key; "),
     (
         {"cmd": "camera", "action": "zoom"},
-        "commands[0].action: unknown action 'zoom'; allowed: start, stop, still",
+        "commands[0].action: unknown action 'zoom'; allowed: record, stop, still",
     ),
     ({"cmd": "camera", "action": 1}, "commands[0].action: unknown action 1"),
     ({"cmd": "mission", "mission": "spiral"}, "commands[0].mission: unknown mission 'spiral'"),

@@ -75,7 +75,7 @@ GOOD = [
     ("mission abort", MissionAbortCommand()),
     ("mission-abort", MissionAbortCommand()),
     ("mission_abort", MissionAbortCommand()),
-    ("camera start", CameraCommand(CameraAction.START)),
+    ("camera record", CameraCommand(CameraAction.RECORD)),
     ("camera stop", CameraCommand(CameraAction.STOP)),
     ("camera still", CameraCommand(CameraAction.STILL)),
     ("calibrate compass", CalibrateCommand(CalibrationKind.COMPASS)),
@@ -147,7 +147,7 @@ BAD = [
     ("mission start spiral", "mission start: unknown mission 'spiral'", "mission"),
     ("mission abort now", "mission abort: want 0 arguments, got 1", "mission-abort"),
     ("camera", "camera: want 1 argument, got 0", "camera"),
-    ("camera zoom", "camera: unknown action 'zoom'; allowed: start, stop, still", "camera"),
+    ("camera zoom", "camera: unknown action 'zoom'; allowed: record, stop, still", "camera"),
 ]
 
 

@@ -22,6 +22,7 @@ from zodiaq_fw.control.estimation import Estimate
 from zodiaq_fw.control.missions import (
     CAL_MIN_DEPTH_M,
     CompassCalibration,
+    DescendScan,
     Mission,
     build_mission,
 )
@@ -30,6 +31,7 @@ from zodiaq_fw.control.safety import Action, FailsafeKind, Firing, Safety, Snaps
 from zodiaq_fw.link.commands import (
     AccelCommand,
     CalibrateCommand,
+    CameraAction,
     CameraCommand,
     ClearCommand,
     Command,
@@ -64,12 +66,18 @@ _ALLOWED_UNDER = {
 }
 
 
+def _no_camera(_action: CameraAction) -> NakReason | None:
+    return NakReason.UNSUPPORTED
+
+
 @dataclass
 class Helm:
     limits: CommandLimits
     safety_cfg: SafetyConfig
     zero_depth: Callable[[], bool]  # re-zero the depth sensor now; False if it cannot
     compass: Callable[[], CompassCal] = CompassCal  # the correction in use (default: none)
+    # Hand a camera action to the camera; returns the refusal reason (default: no camera).
+    camera: Callable[[CameraAction], NakReason | None] = _no_camera
     modes: ModeManager = field(init=False)
     safety: Safety = field(init=False)
     mission: Mission | None = None
@@ -115,15 +123,15 @@ class Helm:
                     names = ", ".join(k.label for k in cleared)
                     self.notes.append(f"failsafes cleared by the operator: {names}")
                 return NakReason.FAILSAFE_ACTIVE if kept else None
-            case CameraCommand():
-                return NakReason.UNSUPPORTED  # no camera driver yet
+            case CameraCommand(action=camera_action):
+                return self.camera(camera_action)
             case ZeroDepthCommand():
                 if est is None or abs(est.depth_m) > ZERO_DEPTH_MAX_M or not self.zero_depth():
                     return NakReason.NOT_AT_SURFACE
                 return None
             case MissionAbortCommand():
                 if self.mission is not None:
-                    self.mission = None
+                    self._drop_mission()
                     # Hold where it is; with nothing known to hold, motors off.
                     self._motion(HoldCommand() if est else StopCommand(), now_s, est)
                 return None
@@ -143,12 +151,13 @@ class Helm:
                 return reason
             if est is None:
                 return NakReason.BUSY  # a mission starts from known depth and heading
+            self._drop_mission()
             self.mission = build_mission(cmd.mission)
             self.step(now_s, est, snap)
             return None
         reason = self._motion(cmd, now_s, est)
         if reason is None:
-            self.mission = None  # an operator's motion command overrides a mission
+            self._drop_mission()  # an operator's motion command overrides a mission
         return reason
 
     def step(self, now_s: float, est: Estimate | None, snap: Snapshot) -> Setpoints:
@@ -157,7 +166,7 @@ class Helm:
         self._pending = []
         action = self.safety.action
         if self.firings and self.mission is not None:
-            self.mission = None
+            self._drop_mission()
             self.notes.append("mission aborted by a failsafe")
         heading_ok = est is not None and est.heading_ok
         if action is Action.MOTORS_OFF:
@@ -169,7 +178,10 @@ class Helm:
             self.modes.drop_heading()
         if self.mission is not None and est is not None:
             for cmd in self.mission.step(now_s, est, self.limits.max_depth_m):
-                self._motion(cmd, now_s, est)
+                if isinstance(cmd, CameraCommand):
+                    self._mission_camera(cmd.action)
+                else:
+                    self._motion(cmd, now_s, est)
             if self.mission.done:
                 if isinstance(self.mission, CompassCalibration):
                     self._compass_result = self.mission.result
@@ -187,6 +199,17 @@ class Helm:
         elif self.armed_since_s is None:
             self.armed_since_s = now_s
         return sp
+
+    def _mission_camera(self, action: CameraAction) -> None:
+        reason = self.camera(action)
+        if reason is not None:
+            self.notes.append(f"mission: camera {action.name.lower()} refused ({reason.name})")
+
+    def _drop_mission(self) -> None:
+        """End the mission early; a recording it started is stopped."""
+        if isinstance(self.mission, DescendScan) and self.mission.recording:
+            self._mission_camera(CameraAction.STOP)
+        self.mission = None
 
     def fire(self, kind: FailsafeKind, action: Action, cause: str, now_s: float) -> None:
         """Latch a failsafe decided by the caller (an unclean restart); acted on next step."""

@@ -15,6 +15,8 @@ from zodiaq_fw.control.compass_cal import CompassCal, CompassFit, CompassSample,
 from zodiaq_fw.control.estimation import Estimate
 from zodiaq_fw.link.commands import (
     AccelCommand,
+    CameraAction,
+    CameraCommand,
     Command,
     DepthCommand,
     HeadingCommand,
@@ -35,6 +37,13 @@ DESCEND_LEAD_M = 0.3
 CONTACT_SPEED_MPS = 0.004  # slower than this for CONTACT_HOLD_S while pushing down = contact
 CONTACT_HOLD_S = 5.0
 DESCEND_START_GRACE_S = 10.0  # time to get moving before contact may be declared
+# The scan: one full turn, a still every SCAN_STILL_STEP_DEG of it (the first as it starts);
+# recording runs from the start of the descent to the end of the turn, or SCAN_TIMEOUT_S into
+# it (a turn at the heading loop's 0.12 rad/s takes 52 s).
+SCAN_TURN_DEG = 360.0
+SCAN_STILL_STEP_DEG = 45.0
+SCAN_STILLS = 8
+SCAN_TIMEOUT_S = 150.0
 # Compass calibration: a full turn and a little more, slowly (the heading controller could turn
 # about twice as fast; slow keeps the tilt, and the motors' own field, steady).
 CAL_TURN_DEG = 380.0
@@ -69,19 +78,33 @@ class Mission:
         return due
 
 
+def stills_due(turned_deg: float, taken: int) -> int:
+    """How many scan stills to take now, turned_deg into the turn with `taken` taken: one at
+    the start and one each SCAN_STILL_STEP_DEG after, SCAN_STILLS in all."""
+    reached = min(SCAN_STILLS, int(max(turned_deg, 0.0) // SCAN_STILL_STEP_DEG) + 1)
+    return max(0, reached - taken)
+
+
 @dataclass
 class DescendScan(Mission):
-    """Descend until the depth stops changing (the bottom, or the maximum depth), then turn once."""
+    """Descend until the depth stops changing (the bottom, or the maximum depth), then turn once;
+    the camera records throughout and takes a still every SCAN_STILL_STEP_DEG of the turn."""
 
     phase: str = "descend"
     slow_since_s: float | None = None
+    recording: bool = False  # asked the camera to record (the helm stops it if this ends early)
+    stills: int = 0
+    turned_deg: float = 0.0  # the robot's own progress through the turn (estimated heading)
+    _scan_started_s: float = 0.0
+    _last_heading_deg: float = 0.0
 
     def step(self, now_s: float, est: Estimate, max_depth_m: float) -> list[Command]:
         if self.started_s is None:
             self.started_s = now_s
-            return [HoldCommand()]
-        if self.phase != "descend":
-            return []
+            self.recording = True
+            return [HoldCommand(), CameraCommand(CameraAction.RECORD)]
+        if self.phase == "scan":
+            return self._scan(now_s, est)
         depth_m = est.depth_m
         moving = abs(est.vz_mps) >= CONTACT_SPEED_MPS
         if moving or now_s - self.started_s < DESCEND_START_GRACE_S:
@@ -89,9 +112,26 @@ class DescendScan(Mission):
         elif self.slow_since_s is None:
             self.slow_since_s = now_s
         if self.slow_since_s is not None and now_s - self.slow_since_s >= CONTACT_HOLD_S:
-            self.phase, self.done = "scan", True
-            return [DepthCommand(min(depth_m, max_depth_m)), RotateCommand(360.0)]
+            self.phase, self._scan_started_s = "scan", now_s
+            self._last_heading_deg = est.heading_deg
+            turn: list[Command] = [
+                DepthCommand(min(depth_m, max_depth_m)),
+                RotateCommand(SCAN_TURN_DEG),
+            ]
+            return turn + self._scan(now_s, est)
         return [DepthCommand(min(depth_m + DESCEND_LEAD_M, max_depth_m))]
+
+    def _scan(self, now_s: float, est: Estimate) -> list[Command]:
+        self.turned_deg += wrap_deg(est.heading_deg - self._last_heading_deg)
+        self._last_heading_deg = est.heading_deg
+        due = stills_due(self.turned_deg, self.stills)
+        self.stills += due
+        out: list[Command] = [CameraCommand(CameraAction.STILL)] * due
+        turned = self.turned_deg >= SCAN_TURN_DEG - TURN_DONE_MARGIN_DEG
+        if turned or now_s - self._scan_started_s >= SCAN_TIMEOUT_S:
+            self.recording, self.done = False, True
+            out.append(CameraCommand(CameraAction.STOP))
+        return out
 
 
 @dataclass

@@ -100,6 +100,8 @@ class NakReason(IntEnum):
     PREARM_HULL = 11  # leak or hull temperature out of range
     PREARM_MOTORS = 12  # a motor HAT does not answer
     PREARM_LINK = 13  # no link key loaded
+    CAMERA_FAULT = 14  # the camera failed (its set-up or a recording; the event log says how)
+    DISK_FULL = 15  # free disk below camera.min_free_mb: no recording, no still
 
 
 class MissionId(IntEnum):
@@ -110,7 +112,7 @@ class MissionId(IntEnum):
 
 
 class CameraAction(IntEnum):
-    START = 1
+    RECORD = 1
     STOP = 2
     STILL = 3
 
@@ -246,7 +248,7 @@ THROTTLES = Field(
     "fraction of full speed, positive = right-handed about the face normal",
 )
 MISSION = Choice("mission", MissionId, "a built-in mission")
-CAMERA_ACTION = Choice("action", CameraAction, "start/stop recording, still: one picture")
+CAMERA_ACTION = Choice("action", CameraAction, "record: start recording, stop, still: one picture")
 CALIBRATION = Choice("what", CalibrationKind, "compass: one slow turn in HOLD, at depth")
 
 

@@ -15,7 +15,9 @@ tag (auth.py) = HMAC-SHA256(key, prefix || header, seq, body)[:4], prefix = the 
 or, for the emergency broadcast (SURFACE only, robot_address = BROADCAST), 0x01 0x00.
 
 status = depth mm u16 | heading 0.01 deg u16 | mode u8 | failsafe bitmask u16 | supply 0.01 V u16,
-with 0xFFFF in depth, heading or supply meaning "unknown" (a stale sensor).
+with 0xFFFF in depth, heading or supply meaning "unknown" (a stale sensor). The mode byte holds
+the mode in bits 0..5 and the camera in bits 6 (the camera has failed or is absent) and 7
+(recording), so the reply stays 19 bytes.
 history = executed mask u8 | known u8 (auth.History): which of the 8 command numbers before the
 reply's own the robot executed, and how many of them it has a record of.
 
@@ -71,6 +73,9 @@ _STATUS = struct.Struct(">HHBHH")
 _HISTORY = struct.Struct(">BB")
 REPLY_LEN = _PREFIX_LEN + _STATUS.size + _HISTORY.size + TAG_LEN
 _UNKNOWN = 0xFFFF
+_MODE_MASK = 0x3F
+_CAMERA_FAULT_BIT = 0x40
+_RECORDING_BIT = 0x80
 _MIN_SEQ = 1 << ATTEMPT_BITS  # number 1, attempt 0
 _NO_HISTORY = History()  # nothing known: a robot that has executed nothing since it started
 
@@ -94,9 +99,11 @@ class Status:
 
     depth_m: float | None
     heading_deg: float | None
-    mode: int  # 0..255, the daemon's mode number
+    mode: int  # 0..63, the daemon's mode number
     failsafes: int  # bitmask of active failsafes, 0..0xFFFF
     supply_v: float | None
+    recording: bool = False  # the camera is recording
+    camera_fault: bool = False  # the camera is absent or has failed (camera commands are NAKed)
 
 
 @dataclass(frozen=True)
@@ -225,8 +232,8 @@ def encode_reply(
     _check_key_address(key, robot_address, broadcast_ok=False)
     if ack != (reason is None):
         raise ValueError(f"reply: ack={ack} with reason {reason!r}; an ACK has none, a NAK one")
-    if not 0 <= status.mode <= 0xFF:
-        raise ValueError(f"reply: mode {status.mode} outside 0..255")
+    if not 0 <= status.mode <= _MODE_MASK:
+        raise ValueError(f"reply: mode {status.mode} outside 0..{_MODE_MASK}")
     if not 0 <= status.failsafes <= 0xFFFF:
         raise ValueError(f"reply: failsafe mask {status.failsafes:#x} wider than 16 bits")
     if status.heading_deg is None or not math.isfinite(status.heading_deg):
@@ -238,7 +245,9 @@ def encode_reply(
     body += _STATUS.pack(
         _raw_or_unknown(status.depth_m, 1000),
         heading_raw,
-        status.mode,
+        status.mode
+        | (_RECORDING_BIT if status.recording else 0)
+        | (_CAMERA_FAULT_BIT if status.camera_fault else 0),
         status.failsafes,
         _raw_or_unknown(status.supply_v, 100),
     )
@@ -272,9 +281,11 @@ def decode_reply(frame: bytes, key: bytes, robot_address: int) -> Reply:
     status = Status(
         depth_m=None if depth_raw == _UNKNOWN else depth_raw / 1000,
         heading_deg=None if heading_raw == _UNKNOWN else heading_raw / 100,
-        mode=mode,
+        mode=mode & _MODE_MASK,
         failsafes=failsafes,
         supply_v=None if supply_raw == _UNKNOWN else supply_raw / 100,
+        recording=bool(mode & _RECORDING_BIT),
+        camera_fault=bool(mode & _CAMERA_FAULT_BIT),
     )
     return Reply(
         seq=seq,

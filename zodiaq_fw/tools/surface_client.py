@@ -371,7 +371,7 @@ def _or_unknown(value: float | None, fmt: str, unit: str) -> str:
 
 
 def format_status(status: frames.Status) -> str:
-    """A reply's status on one line: depth, heading, mode, failsafes, supply."""
+    """A reply's status on one line: depth, heading, mode, failsafes, supply, camera."""
     mode = MODE_NAMES.get(status.mode, str(status.mode))
     # Rounded before wrapping, so 359.99 deg reads 0.0 deg as on a compass, not 360.0.
     heading_deg = None if status.heading_deg is None else round(status.heading_deg, 1) % 360.0
@@ -383,4 +383,6 @@ def format_status(status: frames.Status) -> str:
         f"depth {_or_unknown(status.depth_m, '.2f', 'm')} "
         f"heading {_or_unknown(heading_deg, '.1f', 'deg')} mode {mode} "
         f"failsafes {failsafes} supply {_or_unknown(status.supply_v, '.1f', 'V')}"
+        + (" camera recording" if status.recording else "")
+        + (" camera fault" if status.camera_fault else "")
     )
