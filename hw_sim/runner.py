@@ -14,6 +14,7 @@ import logging
 import math
 import os
 import random
+import shutil
 import sys
 import time
 from collections.abc import Callable, Mapping
@@ -26,17 +27,18 @@ import numpy as np
 from hw_sim.acoustic import AcousticChannel
 from hw_sim.attacker import Attacker
 from hw_sim.bus_worker import SimBusWorker
+from hw_sim.camera import HULL_RADIUS_M, Mounting, Pool, Renderer, SimCamera, SimDisk
 from hw_sim.i2c_bus import BusTiming
 from hw_sim.modem import SimNanomodem
 from hw_sim.plant import FACE_NORMALS_B, G_MPS2, PlantParams
 from hw_sim.pty_bridge import PtyBridge, open_pty_modem
-from hw_sim.scenario import SHIPPED_CONFIG, Scenario, TimedAttack, TimedCommand
-from hw_sim.summary import Records, summarize
+from hw_sim.scenario import SHIPPED_CONFIG, Scenario, TimedAttack, TimedCommand, WorldParams
+from hw_sim.summary import Records, camera_summary, summarize
 from hw_sim.tick_meter import TickMeter
 from hw_sim.vtime import VirtualTimeLoop, WallClockSleepError, vendor_sleeps_on
 from hw_sim.world import TRUTH_COLUMNS, SimWorld
 from zodiaq_fw.brake import stop_hats
-from zodiaq_fw.config import Config, load_config
+from zodiaq_fw.config import CameraConfig, Config, load_config
 from zodiaq_fw.daemon import DIVE_MARKER, Daemon
 from zodiaq_fw.drivers.nanomodem import Nanomodem
 from zodiaq_fw.hal import Platform
@@ -54,9 +56,9 @@ class SimRunError(RuntimeError):
     """The daemon stopped with an error during a simulated run (message: its reason)."""
 
 
-def sim_config(cfg: Config, state_dir: Path) -> Config:
+def sim_config(cfg: Config, state_dir: Path, media_dir: Path | None = None) -> Config:
     """The robot's config with this run's files: link key and sequences, the saved depth zero,
-    the compass calibration."""
+    the compass calibration, and (given media_dir) the camera's footage."""
     depth = dataclasses.replace(cfg.sensors.depth, zero_file=str(state_dir / "surface_pressure"))
     imu = dataclasses.replace(cfg.sensors.imu, compass_file=str(state_dir / "compass.json"))
     link = dataclasses.replace(
@@ -64,8 +66,14 @@ def sim_config(cfg: Config, state_dir: Path) -> Config:
         key_file=str(state_dir / "link.key"),
         sequence_file=str(state_dir / "robot.seq"),
     )
+    camera = cfg.camera
+    if media_dir is not None:
+        camera = dataclasses.replace(camera, media_dir=str(media_dir))
     return dataclasses.replace(
-        cfg, sensors=dataclasses.replace(cfg.sensors, depth=depth, imu=imu), link=link
+        cfg,
+        sensors=dataclasses.replace(cfg.sensors, depth=depth, imu=imu),
+        link=link,
+        camera=camera,
     )
 
 
@@ -255,6 +263,7 @@ class _Run:
     make: Callable[[int], Daemon]  # a fresh daemon for the n-th restart
     recorder: _Recorder
     bus_worker: SimBusWorker  # the platform's (a meter may wrap it): its jobs are thread hops
+    disk: SimDisk  # the free disk the camera sees
     signals: list[tuple[str, dict[str, Any]]] = field(default_factory=list)  # (name, stop timing)
 
     @property
@@ -279,7 +288,38 @@ def _brake_first(daemon: Daemon) -> None:
         log.warning("brake: %s", problem)
 
 
-def _platform(world: SimWorld, modem_port: Any, loop: asyncio.AbstractEventLoop) -> Platform:
+def sim_camera(
+    cam: CameraConfig, world: SimWorld, params: WorldParams, loop: asyncio.AbstractEventLoop
+) -> SimCamera:
+    """The simulated camera with the firmware config's mounting, on the plant's true pose."""
+    mount = Mounting(
+        normal_b=FACE_NORMALS_B[cam.face - 1],
+        roll_deg=cam.roll_deg,
+        offset_m=cam.offset_m,
+        hfov_deg=cam.hfov_deg,
+        width=cam.resolution[0],
+        height=cam.resolution[1],
+    )
+    pool = Pool(
+        floor_depth_m=world.plant.params.floor_depth_m + HULL_RADIUS_M,
+        half_size_m=params.pool_half_m,
+        coral=params.coral,
+    )
+
+    def pose() -> tuple[np.ndarray, np.ndarray]:
+        world.step()
+        return world.plant.position_m, world.plant.R_bw
+
+    return SimCamera(Renderer(mount, pool), pose, loop, params.camera_fps, params.camera)
+
+
+def _platform(
+    world: SimWorld,
+    modem_port: Any,
+    loop: asyncio.AbstractEventLoop,
+    camera: SimCamera | None = None,
+    disk: SimDisk | None = None,
+) -> Platform:
     return Platform(
         i2c=world.bus,
         bus_name=world.bus.name,
@@ -288,6 +328,8 @@ def _platform(world: SimWorld, modem_port: Any, loop: asyncio.AbstractEventLoop)
         truth=world.truth,
         truth_columns=TRUTH_COLUMNS,
         wall_time=lambda: SIM_EPOCH_UNIX_S + loop.time(),
+        camera=camera,
+        **({} if disk is None else {"disk_free": disk.free_bytes}),
     )
 
 
@@ -326,6 +368,8 @@ def _inject(world: SimWorld, scn: Scenario, origin_s: float, run: _Run) -> None:
         world.plant.add_heat(heat.c_per_min, origin_s + heat.at_s)
     for quiet in scn.silences:
         world.channel.add_silence(origin_s + quiet.at_s, quiet.duration_s)
+    for change in scn.disks:
+        loop.call_at(origin_s + change.at_s, run.disk.set_free_mb, change.free_mb)
 
     def deliver(name: str) -> None:
         run.signal(name, loop.time())
@@ -431,7 +475,9 @@ def run_scenario(
             (run_dir / old).unlink(missing_ok=True)
         plant = scn.plant_for(seed)
         key = make_state_files(state_dir, seed)
-        cfg = sim_config(load_config(config_path, scn.config_overrides), state_dir)
+        media_dir = run_dir / "media"
+        shutil.rmtree(media_dir, ignore_errors=True)  # a rerun replaces the last run's footage
+        cfg = sim_config(load_config(config_path, scn.config_overrides), state_dir, media_dir)
         channel = AcousticChannel(
             np.random.default_rng([seed, 0xAC]),
             loop.call_at,
@@ -460,7 +506,11 @@ def run_scenario(
         station = _surface_station(
             world, cfg, key, state_dir, loop, seed, scn.link.retries, scn.link.range_m
         )
-        platform = _platform(world, world.modem_port_override or world.modem, loop)
+        camera = sim_camera(cfg.camera, world, scn.world, loop)
+        disk = SimDisk(scn.world.disk_free_mb)
+        platform = _platform(
+            world, world.modem_port_override or world.modem, loop, camera=camera, disk=disk
+        )
         bus_worker = platform.worker
         assert isinstance(bus_worker, SimBusWorker)
         recorder = _Recorder(world, int(scn.duration_s * cfg.control.rate_hz) + 100)
@@ -475,7 +525,7 @@ def run_scenario(
             daemon.tick_observers.append(observer)
             return daemon
 
-        run = _Run([make_daemon(0)], make_daemon, recorder, bus_worker)
+        run = _Run([make_daemon(0)], make_daemon, recorder, bus_worker, disk)
         with vendor_sleeps_on(loop):
             code = loop.run_until_complete(
                 _mission(run, world, station, scn, recorder, progress, realtime, handle_signals)
@@ -514,6 +564,7 @@ def run_scenario(
         # how far the weather alone moves a depth reading over the run, m of water
         "drift_m": round(abs(drift_pa) / (plant.water_density_kgm3 * G_MPS2), 4),
     }
+    summary["camera"] = camera_summary(media_dir, run_dir)
     summary["restarts"] = len(run.daemons) - 1
     summary["loop_errors"] = loop_errors
     summary["signals"] = [

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from hw_sim.camera import SIM_FPS, Coral
 from hw_sim.faults import FAULT_KINDS
 from hw_sim.plant import PRESETS, PlantParams
 from hw_sim.world import FAULT_DEVICES
@@ -145,6 +146,30 @@ class TimedSilence:
 
 
 @dataclass(frozen=True)
+class TimedDisk:
+    """The robot's free disk becomes free_mb (MB): the camera's disk floor."""
+
+    at_s: float
+    free_mb: float
+
+
+MAX_CORAL = 16
+MAX_POOL_HALF_M = 100.0
+DEFAULT_DISK_FREE_MB = 20_000.0
+
+
+@dataclass(frozen=True)
+class WorldParams:
+    """What the camera sees and writes to (hw_sim/camera.py): the pool, coral, camera, disk."""
+
+    coral: tuple[Coral, ...] = ()
+    pool_half_m: float = 5.0  # the walls stand at x, y = +-pool_half_m
+    camera: bool = True  # false: the robot has no camera (picamera2 absent)
+    camera_fps: float = SIM_FPS  # frames rendered per second of simulated time while recording
+    disk_free_mb: float = DEFAULT_DISK_FREE_MB
+
+
+@dataclass(frozen=True)
 class Scenario:
     name: str
     duration_s: float
@@ -160,6 +185,8 @@ class Scenario:
     heats: tuple[TimedHeat, ...] = field(default=())
     signals: tuple[TimedSignal, ...] = field(default=())
     silences: tuple[TimedSilence, ...] = field(default=())
+    disks: tuple[TimedDisk, ...] = field(default=())
+    world: WorldParams = field(default_factory=WorldParams)
     # The scenario's config:, to deep-merge over the firmware config (checked at load time).
     config_overrides: Mapping[str, Any] = field(default_factory=dict)
     link: LinkParams = field(default_factory=LinkParams)
@@ -400,8 +427,52 @@ def _silence(where: str, raw: Any, duration_s: float) -> TimedSilence:
     return TimedSilence(_at(where, body, duration_s), lasts_s)
 
 
+def _disk(where: str, raw: Any, duration_s: float) -> TimedDisk:
+    body = _mapping(where, raw, {"at_s", "disk_free_mb"}, {"at_s", "disk_free_mb"})
+    return TimedDisk(
+        _at(where, body, duration_s), _number(f"{where}.disk_free_mb", body["disk_free_mb"], 0.0)
+    )
+
+
+def _coral(where: str, raw: Any) -> Coral:
+    body = _mapping(where, raw, {"x", "y", "z", "r"}, {"x", "y", "z", "r"})
+    x, y = (_number(f"{where}.{k}", body[k], -MAX_POOL_HALF_M, MAX_POOL_HALF_M) for k in "xy")
+    z = _number(f"{where}.z", body["z"], -MAX_START_DEPTH_M, 0.0)
+    return Coral(x, y, z, _number(f"{where}.r", body["r"], above=0.0, high=10.0))
+
+
+def _world(where: str, raw: Any) -> WorldParams:
+    keys = {"coral", "pool_half_m", "camera", "camera_fps", "disk_free_mb"}
+    body = _mapping(where, raw, keys)
+    coral = _optional(body, "coral", [])
+    if not isinstance(coral, list) or len(coral) > MAX_CORAL:
+        raise _fail(f"{where}.coral", f"expected a list of at most {MAX_CORAL} {{x, y, z, r}}")
+    d = WorldParams()
+    return WorldParams(
+        coral=tuple(_coral(f"{where}.coral[{i}]", c) for i, c in enumerate(coral)),
+        pool_half_m=_number(
+            f"{where}.pool_half_m", body.get("pool_half_m", d.pool_half_m), 0.5, MAX_POOL_HALF_M
+        ),
+        camera=_flag(f"{where}.camera", body.get("camera", d.camera)),
+        camera_fps=_number(f"{where}.camera_fps", body.get("camera_fps", d.camera_fps), 0.1, 30.0),
+        disk_free_mb=_number(
+            f"{where}.disk_free_mb", body.get("disk_free_mb", d.disk_free_mb), 0.0
+        ),
+    )
+
+
 # The key that says what an event is; push_n and twist_nm are the two forms of a TimedEvent.
-_EVENT_KINDS = ("push_n", "twist_nm", "attack", "fault", "leak", "heat", "signal", "link_silence_s")
+_EVENT_KINDS = (
+    "push_n",
+    "twist_nm",
+    "attack",
+    "fault",
+    "leak",
+    "heat",
+    "signal",
+    "link_silence_s",
+    "disk_free_mb",
+)
 
 
 @dataclass
@@ -413,6 +484,7 @@ class _Events:
     heats: list[TimedHeat] = field(default_factory=list)
     signals: list[TimedSignal] = field(default_factory=list)
     silences: list[TimedSilence] = field(default_factory=list)
+    disks: list[TimedDisk] = field(default_factory=list)
 
 
 def _events(where: str, raw: Any, duration_s: float) -> _Events:
@@ -439,6 +511,8 @@ def _events(where: str, raw: Any, duration_s: float) -> _Events:
                 found.heats.append(TimedHeat(*_rate(at, event, "heat", "c_per_min", duration_s)))
             case "signal":
                 found.signals.append(_signal(at, event, duration_s))
+            case "disk_free_mb":
+                found.disks.append(_disk(at, event, duration_s))
             case _:
                 found.silences.append(_silence(at, event, duration_s))
     return found
@@ -492,6 +566,7 @@ _TOP_KEYS = {
     "commands",
     "events",
     "score_from_s",
+    "world",
 }
 
 
@@ -553,6 +628,8 @@ def parse_scenario(
         heats=tuple(events.heats),
         signals=tuple(events.signals),
         silences=tuple(events.silences),
+        disks=tuple(events.disks),
+        world=_world(f"{source}: world", _optional(body, "world", {})),
         config_overrides=dict(overrides),
         link=_link(f"{source}: link", _optional(body, "link", {})),
         zeroed_on_deck=_flag(f"{source}: zeroed_on_deck", body.get("zeroed_on_deck", True)),

@@ -12,11 +12,13 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from hw_sim.scenario import Scenario, TimedCommand, TimedEvent
+from zodiaq_fw.camera import read_pts
 from zodiaq_fw.link.commands import AccelCommand, DepthCommand, HeadingCommand, RotateCommand
 
 DEPTH_TOLERANCE_M = 0.02
@@ -283,4 +285,25 @@ def summarize(
         "failsafes": [dict(f) for f in failsafes],
         "surfaced_at_s": _surfaced_at(rec, failsafes) if ticks else None,
         "log": log_path,
+    }
+
+
+def camera_summary(media_dir: Path, run_dir: Path) -> dict[str, Any]:
+    """The footage of a run: stills, frames (pts lines) and segments, and every file (a segment's
+    folder of frames counts as one), relative to run_dir."""
+    if not media_dir.is_dir():
+        return {"stills": 0, "frames": 0, "segments": 0, "files": []}
+    entries = sorted(media_dir.iterdir())
+    pts = [p for p in entries if p.suffix == ".pts"]
+    frames = 0
+    for path in pts:
+        try:
+            frames += len(read_pts(path.read_text()))
+        except (OSError, ValueError):
+            pass  # a broken pts file counts no frames; the test that reads it says why
+    return {
+        "stills": sum(1 for p in entries if p.name.startswith("still-")),
+        "frames": frames,
+        "segments": len(pts),
+        "files": [str(p.relative_to(run_dir)) for p in entries],
     }

@@ -10,9 +10,10 @@ included: it blocks the loop on the robot as well).
 Taken out of it, when called from within those steps: the simulated I2C bus's public methods but
 its lock (the transfers: the chips, and the physics stepped before each access; on the robot that
 is the kernel and the wire), the true state for the log (platform.truth), the run's recorder (a
-tick observer) and the simulated modem's byte stream. Not counted at all: the event loop's
-scheduling between steps, and firmware callbacks scheduled outside tasks (the modem driver's
-stream polling, a few per second). The meter's wrappers leave a fraction of a microsecond per
+tick observer), the simulated modem's byte stream, and the simulated camera's methods and disk
+(on the robot, picamera2's threads and the camera's worker thread; here, rendering the pool).
+Not counted at all: the event loop's scheduling between steps, and firmware callbacks scheduled
+outside tasks (the modem driver's stream polling, a few per second). The meter's wrappers leave a fraction of a microsecond per
 wrapped call in the firmware's figure, and cost the run's wall time a few per cent.
 
 Ticks are calls of the tick observer (every control tick of every metered daemon); thread hops
@@ -36,6 +37,9 @@ T = TypeVar("T")
 _FIRMWARE_PACKAGE = "zodiaq_fw."
 _OPERATOR_PACKAGE = "zodiaq_fw.tools."  # the surface console and its client: not on the robot
 _STREAM_METHODS = ("write", "read_available", "set_listener")  # drivers/nanomodem.py ByteStream
+# zodiaq_fw/camera.py CameraBackend: on the robot picamera2's own threads and the camera's worker
+# thread do this work, not the event loop; here the simulated camera renders the pool in them.
+_CAMERA_METHODS = ("open", "start_segment", "stop_segment", "frames", "capture_still", "close")
 # busio's lock, taken around every transfer: Blinka's on the robot, a flag here; left in the
 # firmware's time (timing it would cost more than it does).
 _BUS_LOCK_METHODS = ("try_lock", "unlock")
@@ -115,6 +119,10 @@ class TickMeter:
         platform.worker = _CountingWorker(platform.worker, self)
         if platform.truth is not None:
             platform.truth = self.simulator(platform.truth)
+        if platform.camera is not None:
+            for name in _CAMERA_METHODS:
+                setattr(platform.camera, name, self.simulator(getattr(platform.camera, name)))
+        platform.disk_free = self.simulator(platform.disk_free)
         port = platform.modem_port
         if port is not None and not isinstance(port, str):
             for name in _STREAM_METHODS:

@@ -201,7 +201,7 @@ class Camera:
         """Set the camera up, then carry out requests, cut segments and watch the disk."""
         backend = self._backend
         if backend is None:
-            self._notify("camera", f"no camera: {self._fault}", level="warning")
+            self._notify("camera", f"camera absent: {self._fault}", level="warning")
             return
         loop = asyncio.get_running_loop()
         try:

@@ -172,6 +172,7 @@ class Daemon:
             platform.wall_time,
             self._event,
             absent=platform.camera_absent,
+            free_bytes=platform.disk_free,
         )
         self.helm = Helm(
             command_limits(cfg),

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, TypeVar
 
-from zodiaq_fw.camera import CameraBackend
+from zodiaq_fw.camera import CameraBackend, free_disk_bytes
 from zodiaq_fw.config import Config
 from zodiaq_fw.control.compass_cal import CompassCal
 from zodiaq_fw.control.depth_zero import DepthZero
@@ -82,6 +82,7 @@ class Platform:
     camera: CameraBackend | None = None  # None: no camera (camera_absent says why)
     camera_worker: BusWorker = field(default_factory=lambda: InlineBusWorker())
     camera_absent: str = "no camera on this platform"
+    disk_free: Callable[[Path], int] = free_disk_bytes  # free bytes where the camera writes
 
 
 def pi_platform(cfg: Config) -> Platform:
