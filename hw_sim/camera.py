@@ -225,13 +225,11 @@ class SimCamera:
         pose: Pose,
         loop: asyncio.AbstractEventLoop,
         fps: float = SIM_FPS,
-        present: bool = True,
     ) -> None:
         self._renderer = renderer
         self._pose = pose
         self._loop = loop
         self._period_s = 1.0 / fps
-        self._present = present
         self._folder: Path | None = None
         self._pts: TextIO | None = None
         self._timer: asyncio.TimerHandle | None = None
@@ -240,8 +238,7 @@ class SimCamera:
         self.render_count = 0
 
     def open(self) -> None:
-        if not self._present:
-            raise OSError("simulated camera: not connected")
+        pass
 
     def _image(self) -> npt.NDArray[np.uint8]:
         self.render_count += 1

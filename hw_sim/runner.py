@@ -310,7 +310,7 @@ def sim_camera(
         world.step()
         return world.plant.position_m, world.plant.R_bw
 
-    return SimCamera(Renderer(mount, pool), pose, loop, params.camera_fps, params.camera)
+    return SimCamera(Renderer(mount, pool), pose, loop, params.camera_fps)
 
 
 def _platform(
@@ -320,6 +320,7 @@ def _platform(
     camera: SimCamera | None = None,
     disk: SimDisk | None = None,
 ) -> Platform:
+    """The simulated robot's platform; without a camera, as a robot without picamera2."""
     return Platform(
         i2c=world.bus,
         bus_name=world.bus.name,
@@ -329,6 +330,7 @@ def _platform(
         truth_columns=TRUTH_COLUMNS,
         wall_time=lambda: SIM_EPOCH_UNIX_S + loop.time(),
         camera=camera,
+        camera_absent="no camera (scenario world.camera: false)",
         **({} if disk is None else {"disk_free": disk.free_bytes}),
     )
 
@@ -506,7 +508,7 @@ def run_scenario(
         station = _surface_station(
             world, cfg, key, state_dir, loop, seed, scn.link.retries, scn.link.range_m
         )
-        camera = sim_camera(cfg.camera, world, scn.world, loop)
+        camera = sim_camera(cfg.camera, world, scn.world, loop) if scn.world.camera else None
         disk = SimDisk(scn.world.disk_free_mb)
         platform = _platform(
             world, world.modem_port_override or world.modem, loop, camera=camera, disk=disk

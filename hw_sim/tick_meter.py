@@ -13,8 +13,9 @@ is the kernel and the wire), the true state for the log (platform.truth), the ru
 tick observer), the simulated modem's byte stream, and the simulated camera's methods and disk
 (on the robot, picamera2's threads and the camera's worker thread; here, rendering the pool).
 Not counted at all: the event loop's scheduling between steps, and firmware callbacks scheduled
-outside tasks (the modem driver's stream polling, a few per second). The meter's wrappers leave a fraction of a microsecond per
-wrapped call in the firmware's figure, and cost the run's wall time a few per cent.
+outside tasks (the modem driver's stream polling, a few per second). The meter's wrappers leave a
+fraction of a microsecond per wrapped call in the firmware's figure, and cost the run's wall time
+a few per cent.
 
 Ticks are calls of the tick observer (every control tick of every metered daemon); thread hops
 are calls through platform.worker: on the robot each is one run_in_executor round trip to the bus

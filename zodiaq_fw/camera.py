@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from zodiaq_fw.config import CameraConfig
+from zodiaq_fw.errors import DeviceNotFoundError
 from zodiaq_fw.link.commands import CameraAction, NakReason
 
 log = logging.getLogger(__name__)
@@ -183,7 +184,8 @@ class Camera:
         return self._fault
 
     def request(self, action: CameraAction) -> NakReason | None:
-        """Accept an action (carried out by run) or say why not."""
+        """Accept an action (carried out by run) or say why not: UNSUPPORTED without a camera,
+        CAMERA_FAULT once it failed, DISK_FULL below the disk floor (a stop is always taken)."""
         if self._backend is None:
             return NakReason.UNSUPPORTED
         if self._fault:
@@ -207,6 +209,10 @@ class Camera:
         try:
             await self._worker.call(backend.open)
             await self._check_disk()
+        except DeviceNotFoundError as err:  # no picamera2, no camera on the port: absent
+            self._backend, self._fault = None, str(err)
+            self._notify("camera", f"camera absent: {err}", level="warning")
+            return
         except Exception as err:  # the camera, the disk: a camera fault, never the daemon's
             self._failed(f"camera set-up failed: {err}")
             return
