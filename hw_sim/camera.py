@@ -5,10 +5,11 @@ the robot (the CameraBackend methods). The pool, rendered with numpy by casting 
 a floor with a grid, four walls, the water surface seen from below, and coral blocks (spheres,
 each a flat colour of its own), all seen through water that fades every colour towards the
 water's with distance. Video is a folder of PNG frames (one file per frame, playable with
-`ffmpeg -framerate 2 -i %06d.png`) at SIM_FPS of simulated time, whatever the configured frame
-rate, so simulated runs stay fast; its timestamps go to the `.pts` file in picamera2's format
-(after a `# timecode format v2` line: ms since the first frame). Frames are rendered in loop
-callbacks (the camera's own clock, as the sensor is on the robot), stills when asked.
+`ffmpeg -framerate 2 -i %06d.png`) at SIM_FPS of simulated time and half the configured size,
+whatever the configured frame rate, so simulated runs stay fast (stills are full size). Its
+timestamps go to the `.pts` file in picamera2's format (after a `# timecode format v2` line: ms
+since the first frame). Frames are rendered in loop callbacks (the camera's own clock, as the
+sensor is on the robot), stills when asked.
 
 The plant's floor contact is at the GC (hw_sim/plant.py); the hull reaches HULL_RADIUS_M below
 it, so the visible floor is that much deeper than `plant.floor_depth_m`.
@@ -23,6 +24,7 @@ F = (W/2) / tan(hfov/2); pixel (i, j) covers [j, j+1) x [i, i+1).
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import math
 import struct
 import zlib
@@ -36,6 +38,7 @@ import numpy.typing as npt
 
 HULL_RADIUS_M = 0.15
 SIM_FPS = 2.0
+VIDEO_SCALE = 2  # video frames are rendered at 1/VIDEO_SCALE of the configured size (stills full)
 ATTENUATION_M = 6.0  # distance over which the water takes 63 % of a colour
 GRID_M = 0.5
 GRID_LINE_M = 0.02
@@ -98,7 +101,12 @@ def camera_axes_b(normal_b: Sequence[float], roll_deg: float) -> FloatArray:
 
 
 class Renderer:
-    """Images of the pool from a pose; the per-pixel rays are computed once."""
+    """Images of the pool from a pose; the per-pixel rays are computed once.
+
+    Each ray leaves the pool's box (floor, surface, walls) somewhere; a coral sphere in front of
+    that point hides it. Surfaces are numbered into a palette (0 water, 1 floor, 2 grid line,
+    3 wall, 4 surface, 5.. coral), so the image is one lookup and one fade.
+    """
 
     def __init__(self, mount: Mounting, pool: Pool) -> None:
         self.mount, self.pool = mount, pool
@@ -110,55 +118,60 @@ class Renderer:
         rays_c = np.stack([r.ravel(), u.ravel(), np.ones(w * h)], axis=1)
         rays_c /= np.linalg.norm(rays_c, axis=1, keepdims=True)
         self._axes_b = camera_axes_b(mount.normal_b, mount.roll_deg)
-        self._rays_b = rays_c @ self._axes_b  # (N, 3): each ray in the body frame
-        self._water = np.array(WATER_RGB)
+        self._rays_b = (rays_c @ self._axes_b).astype(np.float32)  # (N, 3) in the body frame
+        # The widest angle a ray makes with the axis (a sphere beyond it is not drawn).
+        self._cos_edge = float(np.min(rays_c[:, 2]))
+        self._palette = np.array(
+            [WATER_RGB, FLOOR_RGB, GRID_RGB, WALL_RGB, SURFACE_RGB]
+            + [CORAL_RGB[k % len(CORAL_RGB)] for k in range(len(pool.coral))],
+            dtype=np.float32,
+        )
+        self._water = np.array(WATER_RGB, dtype=np.float32)
 
     def render(self, position_w: FloatArray, rot_bw: FloatArray) -> npt.NDArray[np.uint8]:
         """The image (H, W, 3) seen from GC position_w with body->world rotation rot_bw."""
         eye = position_w + rot_bw @ (self.mount.offset_m * self._axes_b[2])
-        d = self._rays_b @ rot_bw.T  # world directions
-        n = len(d)
-        dist = np.full(n, np.inf)
-        colour = np.tile(self._water, (n, 1))
+        d = self._rays_b @ rot_bw.T.astype(np.float32)  # world directions
         pool = self.pool
-        floor_z = -pool.floor_depth_m
-        dz = d[:, 2]
-        # The floor (below) and the surface (above).
+        f32 = np.float32
+        ex, ey, ez = (f32(v) for v in eye)
+        half, floor_z = f32(pool.half_size_m), f32(-pool.floor_depth_m)
+        dx, dy, dz = d[:, 0], d[:, 1], d[:, 2]
+        # From inside the box every exit distance is positive; abs() turns the -inf of a ray
+        # exactly parallel to a face (0 in the divisor) into the +inf it should be.
         with np.errstate(divide="ignore", invalid="ignore"):
-            t_floor = np.where(dz < 0.0, (floor_z - eye[2]) / dz, np.inf)
-            t_top = np.where(dz > 0.0, (0.0 - eye[2]) / dz, np.inf)
-        hit = t_floor < dist
-        dist[hit] = t_floor[hit]
-        px = eye[0] + d[hit, 0] * t_floor[hit]
-        py = eye[1] + d[hit, 1] * t_floor[hit]
-        on_line = (np.abs((px + GRID_M / 2) % GRID_M - GRID_M / 2) < GRID_LINE_M) | (
-            np.abs((py + GRID_M / 2) % GRID_M - GRID_M / 2) < GRID_LINE_M
+            t_x = np.abs((np.copysign(half, dx) - ex) / dx)
+            t_y = np.abs((np.copysign(half, dy) - ey) / dy)
+            t_z = np.abs((np.where(dz > 0.0, f32(0.0), floor_z) - ez) / dz)
+        dist = np.minimum(np.minimum(t_x, t_y), t_z)
+        surface = np.where(t_z <= dist, np.where(dz > 0.0, 4, 1), 3).astype(np.uint8)
+        floor = surface == 1
+        fx = eye[0] + dx[floor] * dist[floor]
+        fy = eye[1] + dy[floor] * dist[floor]
+        on_line = (np.abs((fx + GRID_M / 2) % GRID_M - GRID_M / 2) < GRID_LINE_M) | (
+            np.abs((fy + GRID_M / 2) % GRID_M - GRID_M / 2) < GRID_LINE_M
         )
-        colour[hit] = np.where(on_line[:, None], GRID_RGB, FLOOR_RGB)
-        hit = t_top < dist
-        dist[hit] = t_top[hit]
-        colour[hit] = SURFACE_RGB
-        # The walls: x = +-half and y = +-half.
-        for axis in (0, 1):
-            for side in (-1.0, 1.0):
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    t = (side * pool.half_size_m - eye[axis]) / d[:, axis]
-                t = np.where(t > 0.0, t, np.inf)
-                hit = t < dist
-                dist[hit] = t[hit]
-                colour[hit] = WALL_RGB
+        surface[np.flatnonzero(floor)[on_line]] = 2
+        axis_w = rot_bw @ self._axes_b[2]
         for k, c in enumerate(pool.coral):
             oc = eye - np.array([c.x_m, c.y_m, c.z_m])
-            b = d @ oc
-            disc = b * b - (oc @ oc - c.r_m * c.r_m)
-            with np.errstate(invalid="ignore"):
-                t = -b - np.sqrt(disc)
-            t = np.where((disc >= 0.0) & (t > 0.0), t, np.inf)
-            hit = t < dist
-            dist[hit] = t[hit]
-            colour[hit] = CORAL_RGB[k % len(CORAL_RGB)]
-        fade = np.exp(-np.minimum(dist, 1e3) / ATTENUATION_M)[:, None]
-        image = self._water + (colour - self._water) * fade
+            centre_dist = float(np.linalg.norm(oc))
+            if centre_dist <= c.r_m:
+                continue  # inside a block: nothing sensible to draw
+            cos_centre = float(-oc @ axis_w) / centre_dist
+            angle_r = math.asin(c.r_m / centre_dist)
+            if math.acos(max(-1.0, min(1.0, cos_centre))) > math.acos(self._cos_edge) + angle_r:
+                continue  # outside the view
+            b = d @ oc.astype(f32)
+            disc = b * b - f32(oc @ oc - c.r_m * c.r_m)
+            near = disc >= 0.0
+            t = -b[near] - np.sqrt(disc[near])
+            idx = np.flatnonzero(near)
+            front = (t > 0.0) & (t < dist[idx])
+            dist[idx[front]] = t[front]
+            surface[idx[front]] = 5 + k
+        fade = np.exp(np.minimum(dist, f32(1e3)) * f32(-1.0 / ATTENUATION_M))[:, None]
+        image = self._water + (self._palette[surface] - self._water) * fade
         return image.reshape(self.mount.height, self.mount.width, 3).astype(np.uint8)
 
 
@@ -210,7 +223,11 @@ def read_png(data: bytes) -> npt.NDArray[np.uint8]:
     return raw[:, 1:].reshape(h, w, 3).copy()
 
 
-Pose = Callable[[], tuple[FloatArray, FloatArray]]  # (GC position, R body->world) now
+# The plant's latest state: (its time, GC position, R body->world). The camera never steps the
+# physics itself (an extra step at a frame's time would change the run); every control tick
+# steps it (the truth column), so the state is at most one tick old, and the frame is stamped
+# with the state's own time, the way a sensor stamps its exposure.
+Pose = Callable[[], tuple[float, FloatArray, FloatArray]]
 
 
 class SimCamera:
@@ -221,12 +238,19 @@ class SimCamera:
 
     def __init__(
         self,
-        renderer: Renderer,
+        mount: Mounting,
+        pool: Pool,
         pose: Pose,
         loop: asyncio.AbstractEventLoop,
         fps: float = SIM_FPS,
     ) -> None:
-        self._renderer = renderer
+        self._still = Renderer(mount, pool)
+        video = dataclasses.replace(
+            mount,
+            width=max(1, mount.width // VIDEO_SCALE),
+            height=max(1, mount.height // VIDEO_SCALE),
+        )
+        self._video = Renderer(video, pool)
         self._pose = pose
         self._loop = loop
         self._period_s = 1.0 / fps
@@ -240,9 +264,11 @@ class SimCamera:
     def open(self) -> None:
         pass
 
-    def _image(self) -> npt.NDArray[np.uint8]:
+    def _image(self, renderer: Renderer) -> tuple[float, npt.NDArray[np.uint8]]:
+        """The frame time (the plant's) and the image."""
+        t_s, position_w, rot_bw = self._pose()
         self.render_count += 1
-        return self._renderer.render(*self._pose())
+        return t_s, renderer.render(position_w, rot_bw)
 
     def start_segment(self, video: Path, pts: Path) -> None:
         video.mkdir(parents=True, exist_ok=True)
@@ -254,15 +280,15 @@ class SimCamera:
     def _frame(self) -> None:
         if self._folder is None or self._pts is None:
             return
-        now_s = self._loop.time()
+        t_s, image = self._image(self._video)
         if self._first_s is None:
-            self._first_s = now_s
-        (self._folder / f"{self._frames + 1:06d}.png").write_bytes(png_bytes(self._image()))
-        us = round((now_s - self._first_s) * 1e6)
+            self._first_s = t_s
+        (self._folder / f"{self._frames + 1:06d}.png").write_bytes(png_bytes(image))
+        us = round((t_s - self._first_s) * 1e6)
         self._pts.write(f"{us // 1000}.{us % 1000:03}\n")
         self._pts.flush()
         self._frames += 1
-        self._timer = self._loop.call_at(now_s + self._period_s, self._frame)
+        self._timer = self._loop.call_at(self._loop.time() + self._period_s, self._frame)
 
     def stop_segment(self) -> tuple[int, float | None]:
         if self._timer is not None:
@@ -276,8 +302,9 @@ class SimCamera:
         return self._frames if self._folder is not None else 0
 
     def capture_still(self, path: Path) -> float:
-        path.write_bytes(png_bytes(self._image()))
-        return self._loop.time()
+        t_s, image = self._image(self._still)
+        path.write_bytes(png_bytes(image))
+        return t_s
 
     def close(self) -> None:
         self.stop_segment()

@@ -27,7 +27,7 @@ import numpy as np
 from hw_sim.acoustic import AcousticChannel
 from hw_sim.attacker import Attacker
 from hw_sim.bus_worker import SimBusWorker
-from hw_sim.camera import HULL_RADIUS_M, Mounting, Pool, Renderer, SimCamera, SimDisk
+from hw_sim.camera import HULL_RADIUS_M, Mounting, Pool, SimCamera, SimDisk
 from hw_sim.i2c_bus import BusTiming
 from hw_sim.modem import SimNanomodem
 from hw_sim.plant import FACE_NORMALS_B, G_MPS2, PlantParams
@@ -306,11 +306,11 @@ def sim_camera(
         coral=params.coral,
     )
 
-    def pose() -> tuple[np.ndarray, np.ndarray]:
-        world.step()
-        return world.plant.position_m, world.plant.R_bw
+    def pose() -> tuple[float, np.ndarray, np.ndarray]:
+        plant = world.plant
+        return plant.t_s, plant.position_m, plant.R_bw
 
-    return SimCamera(Renderer(mount, pool), pose, loop, params.camera_fps)
+    return SimCamera(mount, pool, pose, loop, params.camera_fps)
 
 
 def _platform(

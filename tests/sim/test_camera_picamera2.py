@@ -1,5 +1,5 @@
-"""The robot's camera backend (drivers/camera.py) on the stand-in picamera2 (tests/picamera2_standin),
-and the Camera role over it: segments with their timestamps, stills, a camera that is not there."""
+"""The robot's camera backend (drivers/camera.py) on the stand-in picamera2 (under tests/), and
+the Camera role over it: segments with their timestamps, stills, a camera that is not there."""
 
 from __future__ import annotations
 
