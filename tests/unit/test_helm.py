@@ -5,6 +5,8 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import pytest
+
 from zodiaq_fw.config import SafetyConfig
 from zodiaq_fw.control.estimation import Estimate
 from zodiaq_fw.control.helm import MISSION_MODE_CODE, Helm
@@ -209,3 +211,61 @@ def test_an_unclean_restart_fired_by_the_caller_surfaces() -> None:
     h.fire(FailsafeKind.UNCLEAN_RESTART, Action.SURFACE, "restarted at 1.80 m", 0.0)
     sp = h.step(0.05, est(1.8), snap(0.05))
     assert sp.mode is Mode.SURFACE and [f.kind for f in h.firings] == [FailsafeKind.UNCLEAN_RESTART]
+
+
+def camera_helm(refuse: NakReason | None = None) -> tuple[Helm, list[CameraAction]]:
+    asked: list[CameraAction] = []
+
+    def camera(action: CameraAction) -> NakReason | None:
+        asked.append(action)
+        return refuse
+
+    return Helm(LIMITS, CFG, zero_depth=lambda: True, camera=camera), asked
+
+
+def test_camera_commands_go_to_the_camera_with_its_answer() -> None:
+    h, asked = camera_helm(NakReason.DISK_FULL)
+    assert h.execute(CameraCommand(CameraAction.RECORD), 0.0, est(), snap()) is NakReason.DISK_FULL
+    assert asked == [CameraAction.RECORD] and h.modes.mode is Mode.IDLE
+
+
+def test_descend_scan_records_the_descent_and_the_turn_with_a_still_every_45_deg() -> None:
+    h, asked = camera_helm()
+    h.execute(MissionStartCommand(MissionId.DESCEND_SCAN), 0.0, est(), snap())
+    assert asked == [CameraAction.RECORD]
+    t, depth = 0.0, 1.0
+    while h.modes.turn_remaining_deg == 0.0:  # descending: the depth stops changing at 2.0 m
+        t += 0.05
+        depth = min(2.0, depth + 0.002)
+        h.step(t, est(depth), snap(t))
+        assert t < 200.0, "want contact declared"
+    assert asked == [CameraAction.RECORD, CameraAction.STILL]
+    heading = 30.0
+    while h.mission is not None:
+        t += 0.05
+        heading += 0.3  # 6 deg/s clockwise
+        h.step(t, est(depth, heading % 360.0), snap(t))
+        assert t < 400.0, "want the mission to end with the turn"
+    assert asked == [CameraAction.RECORD] + [CameraAction.STILL] * 8 + [CameraAction.STOP]
+    assert heading - 30.0 == pytest.approx(355.0, abs=0.5), "stopped at the end of the turn"
+
+
+def test_descend_scan_ended_early_stops_its_recording() -> None:
+    for ender in (MissionAbortCommand(), DepthCommand(1.5)):
+        h, asked = camera_helm()
+        h.execute(MissionStartCommand(MissionId.DESCEND_SCAN), 0.0, est(), snap())
+        h.step(0.05, est(), snap(0.05))
+        assert h.execute(ender, 1.0, est(), snap(1.0)) is None
+        assert asked == [CameraAction.RECORD, CameraAction.STOP], (ender, asked)
+    h, asked = camera_helm()
+    h.execute(MissionStartCommand(MissionId.DESCEND_SCAN), 0.0, est(), snap())
+    h.fire(FailsafeKind.LEAK, Action.SURFACE, "test", 1.0)
+    h.step(1.0, est(), snap(1.0))
+    assert asked == [CameraAction.RECORD, CameraAction.STOP] and h.mission is None
+
+
+def test_a_refused_mission_camera_is_noted_and_the_mission_flies_on() -> None:
+    h, _ = camera_helm(NakReason.UNSUPPORTED)
+    assert h.execute(MissionStartCommand(MissionId.DESCEND_SCAN), 0.0, est(), snap()) is None
+    assert h.take_notes() == ["mission: camera record refused (UNSUPPORTED)"]
+    assert h.mission is not None
