@@ -1,12 +1,18 @@
 """Benchmark: every shipped scenario for seeds 1..5, with the figures the issues' bars name.
 
     python -m hw_sim.benchmark [--seeds 1 2 3 4 5] [--scenarios square straight ...] [--quick]
+                               [--camera]
 
 One line per run: the scenario's figures, the realtime factor, the firmware's microseconds per
 control tick with the simulator's own time taken out, thread hops per tick (calls through the
 platform's bus worker: run_in_executor round trips on the robot) and, when the summary has them,
 the bus figures. hw_sim/tick_meter.py says what the firmware time does and does not hold; the
 realtime factor is the metered run's (the meter's wrappers cost it a few per cent).
+
+--camera: the camera's cost instead. square-camera (the square path, recording all the way) as
+shipped and with world.camera false (the same link traffic, the commands then refused): median
+firmware us/tick and realtime factor of --median-runs runs each, and whether the control figures
+are the same.
 
 Then the firmware time of `square` as the median of --median-runs runs of one seed (the figure
 the issue's bar names), which also checks that repeated runs give the same summary (wall time
@@ -19,6 +25,7 @@ test suite; the machine's other load moves it, so compare figures taken in one r
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import statistics
 import tempfile
@@ -32,6 +39,7 @@ from hw_sim.tick_meter import TickMeter
 _WALL_KEYS = ("wall_s", "realtime_factor", "log")
 _RAM_DISK = Path("/dev/shm")
 MEDIAN_SCENARIO = "square"
+CAMERA_SCENARIO = "square-camera"
 # The timed bus's figures (hw_sim/bus_worker.py), when the summary has them.
 _BUS_KEYS = ("i2c_busy_pct", "i2c_by_device", "tick_late_pct")
 
@@ -95,7 +103,13 @@ def main() -> None:
     parser.add_argument(
         "--quick", action="store_true", help=f"only {MEDIAN_SCENARIO}, seed 1, and the median"
     )
+    parser.add_argument(
+        "--camera", action="store_true", help="the camera's cost: square-camera with and without"
+    )
     args = parser.parse_args()
+    if args.camera:
+        camera_cost(args.median_runs)
+        return
     if args.median_runs < 2:
         parser.error("--median-runs must be 2 or more (the runs also check determinism)")
     if args.quick:
@@ -128,6 +142,46 @@ def main() -> None:
     )
     if not same:
         print(*(json.dumps(s) for s, _ in runs), sep="\n")
+
+
+_CONTROL_KEYS = (
+    "depth_err_max_m",
+    "depth_err_rms_m",
+    "heading_err_max_deg",
+    "heading_err_rms_deg",
+    "max_throttle",
+    "displacement_m",
+    "mean_speed_mps",
+    "tick_late_pct",
+)
+
+
+def camera_cost(runs: int) -> None:
+    """The camera's cost to the tick and the realtime factor, and its effect on control."""
+    scn = load_scenario(CAMERA_SCENARIO)
+    variants = {
+        "camera recording": scn,
+        "no camera": dataclasses.replace(scn, world=dataclasses.replace(scn.world, camera=False)),
+    }
+    figures: dict[str, dict[str, Any]] = {}
+    with _log_dir() as tmp:
+        for name, variant in variants.items():
+            done = [_run(variant, 1, Path(tmp)) for _ in range(runs)]
+            us = [meter.firmware_us_per_tick for _, meter in done]
+            rtf = [s["realtime_factor"] for s, _ in done]
+            s = done[0][0]
+            figures[name] = {k: s[k] for k in _CONTROL_KEYS}
+            print(
+                f"{CAMERA_SCENARIO} {name}: firmware {statistics.median(us):.0f} us/tick "
+                f"({' '.join(f'{x:.0f}' for x in us)}), realtime factor "
+                f"x{statistics.median(rtf)} ({' '.join(str(x) for x in rtf)}), "
+                f"frames {s['camera']['frames']}",
+                flush=True,
+            )
+    same = figures["camera recording"] == figures["no camera"]
+    print(f"control figures with and without the camera: {'identical' if same else 'DIFFERENT'}")
+    if not same:
+        print(json.dumps(figures))
 
 
 if __name__ == "__main__":

@@ -80,6 +80,8 @@ i2c_busy_ms: the simulated bus's wire time since the previous row."""
 EVENT_LEVELS: tuple[str, ...] = ("info", "warning", "error")
 
 _STRING_COLUMNS = frozenset({"mode", "fs_action"})
+# Columns added after the first logs were written: a log without them still reads (all nan).
+_LATER_COLUMNS = frozenset({"camera_recording"})
 DEFAULT_MAX_FILE_BYTES = 50 << 20
 """Size (B) past which a log continues in its next part: 50 MiB."""
 
@@ -524,7 +526,7 @@ def read_telemetry(path: Path | str) -> dict[str, np.ndarray | list[str]]:
     if not rows:
         raise ValueError(f"{path}: empty file (no complete header line)")
     header, body = rows[0], rows[1:]
-    missing = [name for name in TELEMETRY_COLUMNS if name not in header]
+    missing = [n for n in TELEMETRY_COLUMNS if n not in header and n not in _LATER_COLUMNS]
     if missing:
         shown = ", ".join(missing[:4]) + (", ..." if len(missing) > 4 else "")
         raise ValueError(f"{path}: not a telemetry CSV, header lacks {shown}")
@@ -547,4 +549,6 @@ def read_telemetry(path: Path | str) -> dict[str, np.ndarray | list[str]]:
                 result[name] = _numeric_column(name, cells, 2, path)
             except ValueError:
                 result[name] = list(cells)
+    for name in _LATER_COLUMNS - set(header):
+        result[name] = np.full(len(body), np.nan)
     return result

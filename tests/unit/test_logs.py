@@ -587,3 +587,12 @@ def test_prune_old_runs_measures_the_real_disk_by_default(tmp_path: Path) -> Non
     _make_runs(tmp_path, ["20250101-000000"])
     assert prune_old_runs(tmp_path, 1) == [], "any disk has a byte free"
     assert prune_old_runs(tmp_path, 1 << 62) == [tmp_path / "20250101-000000"]
+
+
+def test_a_log_from_before_the_camera_still_reads(tmp_path: Path) -> None:
+    older = [c for c in TELEMETRY_COLUMNS if c != "camera_recording"]
+    path = tmp_path / "old.csv"
+    path.write_text(",".join(older) + "\n" + ",".join(["1.0", "HOLD"] + [""] * (len(older) - 2)))
+    path.write_text(path.read_text() + "\n")
+    log = read_telemetry(path)
+    assert np.isnan(log["camera_recording"]).all() and len(log["camera_recording"]) == 1

@@ -194,3 +194,52 @@ def test_zodiaq_fw_plot_without_matplotlib_is_one_line_and_exit_2(tmp_path: Path
     lines = done.stderr.splitlines()
     assert lines == [f"zodiaq-fw plot: {MATPLOTLIB_MISSING}"], f"got {done.stderr!r}"
     assert not (tmp_path / "run.png").exists()
+
+
+def _still_png(path: Path, rgb: tuple[int, int, int]) -> None:
+    """A 16 x 8 one-colour PNG (filter 0 rows), written without any imaging library."""
+    import zlib
+
+    raw = b"".join(b"\x00" + bytes(rgb) * 16 for _ in range(8))
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        crc = zlib.crc32(kind + data)
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", crc)
+
+    path.write_bytes(
+        _PNG_MAGIC
+        + chunk(b"IHDR", struct.pack(">IIBBBBB", 16, 8, 8, 2, 0, 0, 0))
+        + chunk(b"IDAT", zlib.compress(raw))
+        + chunk(b"IEND", b"")
+    )
+
+
+def test_stills_of_the_run_are_found_and_shown_along_the_time_axis(tmp_path: Path) -> None:
+    from zodiaq_fw.logs import read_telemetry
+    from zodiaq_fw.tools.plot import _build_figure, find_stills
+
+    csv = _synthetic_log(tmp_path / "telemetry.csv", with_truth=False)
+    (tmp_path / "media").mkdir()
+    _still_png(tmp_path / "media" / "still-0001.png", (200, 40, 40))
+    _still_png(tmp_path / "media" / "still-0002.png", (40, 40, 200))
+    events = [
+        '{"t_s": 1.0, "kind": "start", "msg": "daemon running"}',
+        # Written on the robot: the file has since moved to media/ beside the log.
+        '{"t_s": 6.0, "kind": "camera", "msg": "still", "still": "/var/lib/zodiaq/media/'
+        'still-0001.png", "taken_s": 5.98}',
+        '{"t_s": 9.0, "kind": "camera", "msg": "still", "still": "'
+        + str(tmp_path / "media" / "still-0002.png")
+        + '", "taken_s": 9.0}',
+        '{"t_s": 12.0, "kind": "camera", "msg": "still", "still": "/gone.png", "taken_s": 12.0}',
+        '{"t_s": 13.0, "kind": "cam',  # cut short by a crash
+    ]
+    (tmp_path / "events.jsonl").write_text("\n".join(events) + "\n")
+    stills = find_stills(csv)
+    assert [(t, p.name) for t, p in stills] == [(5.98, "still-0001.png"), (9.0, "still-0002.png")]
+    fig = _build_figure(read_telemetry(csv), "t", stills)
+    titles = [ax.get_title(loc="left") for ax in fig.axes]
+    assert "camera stills (2), tied to their times" in titles, titles
+    out = plot_log(csv, tmp_path / "with-stills.png")
+    assert _png_size(out) == (1200, 1050)
+    plain = _build_figure(read_telemetry(csv), "t")
+    assert not any("stills" in ax.get_title(loc="left") for ax in plain.axes)

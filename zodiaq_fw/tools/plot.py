@@ -2,7 +2,9 @@
 
 The panels mirror the ZodiAq paper's figures: depth and heading against their setpoints, the 12
 normalised motor speeds omega_i / omega_max as a colour band, roll/pitch, and (simulator logs with
-ground truth) the path seen from above. Mode spans are shaded on the time axes.
+ground truth) the path seen from above. Mode spans are shaded on the time axes. When the run's
+camera took stills (events.jsonl beside the CSV names them; the files are looked for where the
+event says, then in media/ beside the CSV), they are shown as thumbnails along the time axis.
 
 Needs matplotlib, the `plot` extra: the robot's install leaves it out, and without it the command
 says so in one line.
@@ -11,6 +13,7 @@ says so in one line.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -162,7 +165,67 @@ def _motor_image(t_s: np.ndarray, thr: np.ndarray) -> tuple[np.ndarray, float, f
     return matrix, float(grid_s[0]) - step_s / 2, float(grid_s[-1]) + step_s / 2
 
 
-def _build_figure(log: dict[str, np.ndarray | list[str]], title: str) -> Figure:
+Still = tuple[float, Path]  # (loop time, the image's file)
+_THUMB_MAX_PX = 150  # widest thumbnail on the figure
+_STRIP_PX = 520  # a little under the time axes' width on the figure: thumbnails share it
+
+
+def find_stills(csv_path: Path) -> list[Still]:
+    """The camera's stills of the run whose telemetry is csv_path, from its events.jsonl: each
+    still's time and file (where the event says, else in media/ beside the CSV); the ones whose
+    file is not found are left out."""
+    events = csv_path.with_name("events.jsonl")
+    try:
+        lines = events.read_text().splitlines()
+    except OSError:
+        return []
+    stills = []
+    for line in lines:
+        try:
+            event = json.loads(line)
+            path, t_s = Path(event["still"]), float(event["taken_s"])
+        except (ValueError, KeyError, TypeError):
+            continue  # not a still's event (or a line cut short by a crash)
+        for candidate in (path, csv_path.parent / "media" / path.name):
+            if candidate.is_file():
+                stills.append((t_s, candidate))
+                break
+    return stills
+
+
+def _draw_stills(ax: Axes, stills: Sequence[Still]) -> None:
+    """Thumbnails in time order, spread evenly along the strip, each tied by a line to its time
+    on the axis (stills taken seconds apart would otherwise cover each other)."""
+    from matplotlib.image import imread
+    from matplotlib.offsetbox import AnnotationBbox, OffsetImage
+
+    images = []
+    for t_s, path in stills:
+        try:
+            images.append((t_s, imread(path)))
+        except (OSError, ValueError, SyntaxError):
+            continue  # a still cut short: the others are still worth showing
+    for k, (t_s, image) in enumerate(images):
+        width_px = min(_THUMB_MAX_PX, _STRIP_PX / len(images))
+        thumb = OffsetImage(image, zoom=width_px / max(1, image.shape[1]))
+        ax.add_artist(
+            AnnotationBbox(
+                thumb,
+                (t_s, 1.0),
+                xycoords=("data", "axes fraction"),
+                xybox=((k + 0.5) / len(images), 0.42),
+                boxcoords="axes fraction",
+                frameon=False,
+                arrowprops={"arrowstyle": "-", "color": "0.5", "linewidth": 0.7},
+            )
+        )
+    ax.set_yticks([])
+    ax.set_title(f"camera stills ({len(images)}), tied to their times", fontsize=10, loc="left")
+
+
+def _build_figure(
+    log: dict[str, np.ndarray | list[str]], title: str, stills: Sequence[Still] = ()
+) -> Figure:
     from matplotlib import colormaps
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -186,13 +249,13 @@ def _build_figure(log: dict[str, np.ndarray | list[str]], title: str) -> Figure:
     true_x, true_y = col("true_x_m"), col("true_y_m")
     with_path = _has(true_x) and _has(true_y)
 
-    fig = Figure(figsize=(12.0, 9.0), dpi=100, layout="constrained")
+    fig = Figure(figsize=(12.0, 10.5 if stills else 9.0), dpi=100, layout="constrained")
     FigureCanvasAgg(fig)
     grid = fig.add_gridspec(
-        4,
+        5 if stills else 4,
         3 if with_path else 2,
         width_ratios=[1.0, 0.018, 0.62] if with_path else [1.0, 0.018],
-        height_ratios=[1.0, 1.0, 1.0, 0.7],
+        height_ratios=[1.0, 1.0, 1.0, 0.7, 0.9] if stills else [1.0, 1.0, 1.0, 0.7],
     )
     ax_depth = fig.add_subplot(grid[0, 0])
     ax_heading = fig.add_subplot(grid[1, 0], sharex=ax_depth)
@@ -200,6 +263,8 @@ def _build_figure(log: dict[str, np.ndarray | list[str]], title: str) -> Figure:
     ax_attitude = fig.add_subplot(grid[3, 0], sharex=ax_depth)
     ax_colourbar = fig.add_subplot(grid[2, 1])
     time_axes = (ax_depth, ax_heading, ax_attitude)
+    if stills:
+        _draw_stills(fig.add_subplot(grid[4, 0], sharex=ax_depth), stills)
 
     # Mode shading first, so the lines are drawn over it.
     mode_handles: list[Patch] = []
@@ -390,7 +455,11 @@ def plot_log(csv_path: Path | str, out_png: Path | str, title: str | None = None
     """
     csv_path, out_png = Path(csv_path), Path(out_png)
     log = read_telemetry(csv_path)
-    fig = _build_figure(log, title if title is not None else f"ZodiAq telemetry: {csv_path.name}")
+    fig = _build_figure(
+        log,
+        title if title is not None else f"ZodiAq telemetry: {csv_path.name}",
+        find_stills(csv_path),
+    )
     out_png.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out_png, format="png", dpi=100)
     return out_png
