@@ -43,6 +43,7 @@ from zodiaq_fw.daemon import DIVE_MARKER, Daemon
 from zodiaq_fw.drivers.nanomodem import Nanomodem
 from zodiaq_fw.hal import Platform
 from zodiaq_fw.link.delivery import Order, Outcome
+from zodiaq_fw.link.frames import Status
 from zodiaq_fw.link.keyfile import SequenceStore
 from zodiaq_fw.tools.surface_client import SurfaceClient
 
@@ -682,10 +683,18 @@ def link_summary(
                 "elapsed_s": None if o.ended_s is None else round(o.ended_s - o.submitted_s, 2),
                 "ended_s": None if o.ended_s is None else round(o.ended_s - origin_s, 2),
                 "range_m": None if o.range_m is None else round(o.range_m, 2),
+                # what the reply's status said of the camera (README: Camera)
+                "camera": None if o.reply is None else _camera_word(o.reply.status),
             }
             for c, o in orders
         ],
     }
+
+
+def _camera_word(status: Status) -> str:
+    if status.camera_fault:
+        return "fault"
+    return "recording" if status.recording else "idle"
 
 
 def _sender_name(station: SurfaceStation, address: int) -> str:

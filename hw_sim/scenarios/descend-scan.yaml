@@ -16,4 +16,5 @@ world:
     - {x: -0.918, y: 1.311, z: -1.95, r: 0.2}
 commands:
   - {at_s: 0, cmd: mission, mission: descend_scan}
+  - {at_s: 30, cmd: status}     # descending: the reply says the camera records
   - {at_s: 140, cmd: status}

@@ -195,6 +195,14 @@ def test_descend_scan_records_once_from_the_descent_to_the_end_of_the_turn() -> 
         assert a["stopped_s"] == b["started_s"], "want the segments back to back"
 
 
+def test_the_status_reply_says_whether_the_camera_records() -> None:
+    s = scan()
+    said = [(e["command"], e["camera"]) for e in s["link"]["exchanges"]]
+    # The mission's reply goes as the recording is asked for (it starts a moment later); the
+    # status at 30 s is from the descent, the one at 140 s from after the turn.
+    assert said == [("missionstart", "idle"), ("status", "recording"), ("status", "idle")], said
+
+
 def test_descend_scan_stills_every_45_deg_of_the_turn() -> None:
     s = scan()
     log = read_telemetry(s["log"])
@@ -316,6 +324,7 @@ def test_without_a_camera_the_daemon_runs_and_camera_commands_are_refused(tmp_pa
     scn = dataclasses.replace(scn, world=dataclasses.replace(scn.world, camera=False))
     s = run_scenario(scn, log_dir=tmp_path)
     assert replies(s)[0] == ("missionstart", "ACK"), replies(s)
+    assert {e["camera"] for e in s["link"]["exchanges"]} == {"fault"}, "want the status to say so"
     absent = [e for e in camera_msgs(s) if "camera absent" in e["msg"]]
     assert absent and absent[0]["level"] == "warning", camera_msgs(s)
     notes = [e["msg"] for e in events(s) if e["kind"] == "helm"]
@@ -323,6 +332,33 @@ def test_without_a_camera_the_daemon_runs_and_camera_commands_are_refused(tmp_pa
     log = read_telemetry(s["log"])
     assert np.max(log["true_depth_m"]) == pytest.approx(2.0, abs=0.02), "the mission still flies"
     assert s["camera"]["frames"] == 0
+
+
+def test_a_stop_signal_closes_the_segment_after_the_motors(tmp_path: Path) -> None:
+    scn = _write(
+        tmp_path,
+        "camera-term",
+        """
+name: camera-term
+duration_s: 30
+start: {depth_m: 1.0, heading_deg: 0}
+commands:
+  - {at_s: 0, cmd: hold}
+  - {at_s: 0, cmd: camera, action: record}
+events:
+  - {at_s: 15, signal: TERM}
+""",
+    )
+    s = run_scenario(scn, log_dir=RUNS_DIR)
+    evs = events(s)
+    began = next(i for i, e in enumerate(evs) if e["msg"].startswith("recording "))
+    order = [e["msg"] for e in evs[began:] if e["kind"] in ("motors", "camera", "stop")]
+    closed = next(m for m in order if "stopped: daemon stopping" in m)
+    assert order.index("all motors stopped") < order.index(closed), order
+    assert order[-1].startswith("daemon stopped"), order
+    (meta,) = segments(s)
+    pts_ms = read_pts((run_dir(s) / "media" / meta["pts"]).read_text())
+    assert len(pts_ms) == meta["frames"] >= 25, meta
 
 
 # ---------------------------------------------------------------------------------- the cost
