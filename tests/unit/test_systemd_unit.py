@@ -187,7 +187,8 @@ def test_sandbox_lets_the_shipped_config_work() -> None:
         f"/var/log/{d}" for d in s["Service.LogsDirectory"]
     ]
     readable = [f"/etc/{d}" for d in s["Service.ConfigurationDirectory"]]
-    for path in (cfg.sensors.depth.zero_file, cfg.link.sequence_file, cfg.logging.dir):
+    paths = (cfg.sensors.depth.zero_file, cfg.link.sequence_file, cfg.logging.dir)
+    for path in (*paths, cfg.camera.media_dir):
         assert any(path == d or path.startswith(d + "/") for d in writable), (
             f"{path}: want it in a writable directory {writable} (ProtectSystem=strict)"
         )
@@ -200,3 +201,5 @@ def test_sandbox_lets_the_shipped_config_work() -> None:
         assert f"char-{match.group(1) or match.group(2)} rw" in allowed, (
             f"{device}: want its class allowed, got DeviceAllow={sorted(allowed)}"
         )
+    for camera in ("video4linux", "media", "dma_heap"):  # picamera2's libcamera nodes
+        assert f"char-{camera} rw" in allowed, f"want char-{camera} allowed for the camera"
