@@ -262,7 +262,8 @@ class SimCamera:
         self.render_count = 0
 
     def open(self) -> None:
-        pass
+        """A daemon starting finds the camera idle: a killed one's recording died with it."""
+        self.stop_segment()
 
     def _image(self, renderer: Renderer) -> tuple[float, npt.NDArray[np.uint8]]:
         """The frame time (the plant's) and the image."""

@@ -17,6 +17,7 @@ import pytest
 import yaml
 
 from zodiaq_fw.config import (
+    CameraConfig,
     Config,
     LoggingConfig,
     MotorWiringConfig,
@@ -526,6 +527,15 @@ BAD_VALUES = [
         "out of range",
         "1013",
     ),
+    ("camera-face", _set(("camera", "face"), 13), "camera.face", "out of range", "13"),
+    (
+        "camera-size",
+        _set(("camera", "resolution"), [320]),
+        "camera.resolution",
+        "wrong length 1",
+        "[320]",
+    ),
+    ("camera-fps", _set(("camera", "fps"), 0), "camera.fps", "out of range", "0"),
     ("version-2", _set(("config_version",), 2), "config_version", "unsupported version", "2"),
     ("version-str", _set(("config_version",), "1"), "config_version", "unsupported version", "'1'"),
     (
@@ -844,3 +854,10 @@ def test_generic_parser_accepts(data: dict[str, Any], want: _Sample) -> None:
 def test_generic_parser_refuses(data: dict[object, Any], want: str) -> None:
     got = error_of(lambda: parse_dataclass(_Sample, data))
     assert got == want, f"want {want!r}, got {got!r}"
+
+
+def test_the_camera_section_may_be_left_out(tmp_path: Path) -> None:
+    data = shipped_data()
+    del data["camera"]
+    cfg = load_config(write_yaml(tmp_path, data))
+    assert cfg.camera == CameraConfig() and cfg.camera.enabled
