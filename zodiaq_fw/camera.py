@@ -229,17 +229,28 @@ class Camera:
                 await self._abandon(f"camera failed: {err}")
 
     async def _carry_out(self, action: CameraAction | None, now_s: float) -> None:
+        """One request (None: none came within CHECK_S), then the recording's checks."""
         if action is None or self.recording:
             await self._check_disk()
         if action is CameraAction.STILL:
-            await self._still() if self._room() else self._refused("still")
+            if self._room():
+                await self._still()
+            else:
+                self._refused("still")
         elif action is CameraAction.RECORD and not self.recording:
-            await self._start() if self._room() else self._refused("recording")
+            if self._room():
+                await self._start()
+            else:
+                self._refused("recording")
         elif action is CameraAction.STOP and self.recording:
             await self._stop("stopped")
-        elif self.recording and not self._room():
-            await self._stop(f"stopped: free disk below camera.min_free_mb {self.cfg.min_free_mb}")
-        elif self.recording and segment_due(self._segment_started_s, now_s, self.cfg.segment_s):
+        if not self.recording:
+            return
+        if not self._room():
+            await self._stop(
+                f"stopped: free disk below camera.min_free_mb {self.cfg.min_free_mb:g}"
+            )
+        elif segment_due(self._segment_started_s, now_s, self.cfg.segment_s):
             await self._stop("segment done")
             await self._start()
 

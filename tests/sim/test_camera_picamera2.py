@@ -157,6 +157,7 @@ def test_the_role_records_segments_on_the_standin(tmp_path: Path) -> None:
         await asyncio.sleep(0.1)
         await camera.close()
         runner.cancel()
+        await asyncio.gather(runner, return_exceptions=True)
 
     loop = VirtualTimeLoop()
     try:
