@@ -361,6 +361,43 @@ events:
     assert len(pts_ms) == meta["frames"] >= 25, meta
 
 
+def test_with_no_picamera2_at_all_the_daemon_runs_and_camera_commands_say_why(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The robot's own camera backend on a machine without picamera2 (this one)."""
+    import importlib.util
+
+    import hw_sim.runner
+    from zodiaq_fw.drivers.camera import Picamera2Camera
+
+    if importlib.util.find_spec("picamera2") is not None:
+        pytest.skip("picamera2 is installed here")
+    monkeypatch.setattr(hw_sim.runner, "sim_camera", lambda cam, *_: Picamera2Camera(cam))
+    scn = _write(
+        tmp_path,
+        "no-picamera2",
+        """
+name: no-picamera2
+duration_s: 12
+start: {depth_m: 1.0, heading_deg: 0}
+commands:
+  - {at_s: 0, cmd: hold}
+  - {at_s: 0, cmd: camera, action: record}
+  - {at_s: 5, cmd: camera, action: still}
+""",
+    )
+    s = run_scenario(scn, log_dir=tmp_path)
+    assert replies(s) == [
+        ("hold", "ACK"),
+        ("camera", "NAK UNSUPPORTED"),
+        ("camera", "NAK UNSUPPORTED"),
+    ], replies(s)
+    (absent,) = [e for e in camera_msgs(s) if "camera absent" in e["msg"]]
+    assert "picamera2 is not importable" in absent["msg"], absent
+    assert "python3-picamera2" in absent["msg"], "want the fix named"
+    assert s["depth_err_max_m"] is not None and s["depth_err_max_m"] <= 0.02, "still flies"
+
+
 # ---------------------------------------------------------------------------------- the cost
 def test_recording_does_not_change_the_square_path() -> None:
     scn = load_scenario("square-camera")
