@@ -318,8 +318,8 @@ def _platform(
     world: SimWorld,
     modem_port: Any,
     loop: asyncio.AbstractEventLoop,
+    disk: SimDisk,
     camera: SimCamera | None = None,
-    disk: SimDisk | None = None,
 ) -> Platform:
     """The simulated robot's platform; without a camera, as a robot without picamera2."""
     return Platform(
@@ -332,7 +332,7 @@ def _platform(
         wall_time=lambda: SIM_EPOCH_UNIX_S + loop.time(),
         camera=camera,
         camera_absent="no camera (scenario world.camera: false)",
-        **({} if disk is None else {"disk_free": disk.free_bytes}),
+        disk_free=disk.free_bytes,
     )
 
 
@@ -500,8 +500,9 @@ def run_scenario(
             bus_timing=BusTiming(clock_hz=cfg.sensors.i2c_clock_hz),
             on_wire=loop.advance_held if isinstance(loop, VirtualTimeLoop) else None,
         )
+        disk = SimDisk(scn.world.disk_free_mb)
         if scn.zeroed_on_deck:
-            deck = Daemon(cfg, _platform(world, world.modem, loop), run_dir / "deck")
+            deck = Daemon(cfg, _platform(world, world.modem, loop, disk), run_dir / "deck")
             with vendor_sleeps_on(loop):
                 loop.run_until_complete(_zero_on_deck(world, deck))
         if prepare_world is not None:
@@ -510,10 +511,7 @@ def run_scenario(
             world, cfg, key, state_dir, loop, seed, scn.link.retries, scn.link.range_m
         )
         camera = sim_camera(cfg.camera, world, scn.world, loop) if scn.world.camera else None
-        disk = SimDisk(scn.world.disk_free_mb)
-        platform = _platform(
-            world, world.modem_port_override or world.modem, loop, camera=camera, disk=disk
-        )
+        platform = _platform(world, world.modem_port_override or world.modem, loop, disk, camera)
         bus_worker = platform.worker
         assert isinstance(bus_worker, SimBusWorker)
         recorder = _Recorder(world, int(scn.duration_s * cfg.control.rate_hz) + 100)
