@@ -156,6 +156,7 @@ class TimedDisk:
 MAX_CORAL = 16
 MAX_POOL_HALF_M = 100.0
 DEFAULT_DISK_FREE_MB = 20_000.0
+MAX_DISK_MB = 1e9
 
 
 @dataclass(frozen=True)
@@ -430,7 +431,8 @@ def _silence(where: str, raw: Any, duration_s: float) -> TimedSilence:
 def _disk(where: str, raw: Any, duration_s: float) -> TimedDisk:
     body = _mapping(where, raw, {"at_s", "disk_free_mb"}, {"at_s", "disk_free_mb"})
     return TimedDisk(
-        _at(where, body, duration_s), _number(f"{where}.disk_free_mb", body["disk_free_mb"], 0.0)
+        _at(where, body, duration_s),
+        _number(f"{where}.disk_free_mb", body["disk_free_mb"], 0.0, MAX_DISK_MB),
     )
 
 
@@ -456,7 +458,7 @@ def _world(where: str, raw: Any) -> WorldParams:
         camera=_flag(f"{where}.camera", body.get("camera", d.camera)),
         camera_fps=_number(f"{where}.camera_fps", body.get("camera_fps", d.camera_fps), 0.1, 30.0),
         disk_free_mb=_number(
-            f"{where}.disk_free_mb", body.get("disk_free_mb", d.disk_free_mb), 0.0
+            f"{where}.disk_free_mb", body.get("disk_free_mb", d.disk_free_mb), 0.0, MAX_DISK_MB
         ),
     )
 

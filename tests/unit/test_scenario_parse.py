@@ -11,16 +11,19 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from hw_sim.camera import Coral
 from hw_sim.scenario import (
     MAX_RETRIES,
     Scenario,
     ScenarioError,
     TimedCommand,
+    TimedDisk,
     TimedFault,
     TimedHeat,
     TimedLeak,
     TimedSignal,
     TimedSilence,
+    WorldParams,
     load_scenario,
     parse_scenario,
     shipped_scenarios,
@@ -258,7 +261,35 @@ BAD = [
         command(cmd="x" * 500),
         "commands[0].cmd: unknown command '" + "x" * 75 + " ...",
     ),
+    ("world-key", scenario(world={"corals": []}), "world.corals: unknown key; allowed: camera,"),
+    (
+        "coral-missing-r",
+        scenario(world={"coral": [{"x": 1, "y": 1, "z": -2}]}),
+        "world.coral[0].r: missing key",
+    ),
+    (
+        "coral-above-water",
+        scenario(world={"coral": [{"x": 1, "y": 1, "z": 0.5, "r": 0.1}]}),
+        "world.coral[0].z: must be <= 0, got 0.5",
+    ),
+    ("camera-flag", scenario(world={"camera": "no"}), "world.camera: expected true or false"),
+    ("disk-event", event(disk_free_mb=-1), "events[0].disk_free_mb: must be >= 0, got -1"),
+    ("disk-huge", scenario(world={"disk_free_mb": 1e300}), "world.disk_free_mb: must be <= 1e+09"),
 ]
+
+
+def test_world_and_disk_events() -> None:
+    scn = parse_scenario(
+        scenario(
+            world={"coral": [{"x": 1, "y": -2, "z": -2.9, "r": 0.2}], "camera_fps": 4},
+            events=[{"at_s": 5, "disk_free_mb": 100}],
+        ),
+        SOURCE,
+    )
+    assert scn.world.coral == (Coral(1.0, -2.0, -2.9, 0.2),)
+    assert scn.world.camera and scn.world.camera_fps == 4.0
+    assert scn.disks == (TimedDisk(5.0, 100.0),)
+    assert parse_scenario(scenario(), SOURCE).world == WorldParams()
 
 
 @pytest.mark.parametrize(("data", "want"), [c[1:] for c in BAD], ids=[c[0] for c in BAD])
