@@ -8,8 +8,10 @@ water's with distance. Video is a folder of PNG frames (one file per frame, play
 `ffmpeg -framerate 2 -i %06d.png`) at SIM_FPS of simulated time and half the configured size,
 whatever the configured frame rate, so simulated runs stay fast (stills are full size). Its
 timestamps go to the `.pts` file in picamera2's format (after a `# timecode format v2` line: ms
-since the first frame). Frames are rendered in loop callbacks (the camera's own clock, as the
-sensor is on the robot), stills when asked.
+since the first frame). Frames are rendered when the runner calls `catch_up` (each control
+tick, as it logs the truth) once 1/fps has passed since the last; the camera sets no timer of
+its own, since one more timer in the loop reorders simultaneous ones and changes the run
+(simulator.md section 1). Stills are rendered when asked.
 
 The plant's floor contact is at the GC (hw_sim/plant.py); the hull reaches HULL_RADIUS_M below
 it, so the visible floor is that much deeper than `plant.floor_depth_m`.
@@ -224,14 +226,15 @@ def read_png(data: bytes) -> npt.NDArray[np.uint8]:
 
 
 # The plant's latest state: (its time, GC position, R body->world). The camera never steps the
-# physics itself (an extra step at a frame's time would change the run); every control tick
-# steps it (the truth column), so the state is at most one tick old, and the frame is stamped
-# with the state's own time, the way a sensor stamps its exposure.
+# physics itself (an extra step would change the run); every control tick steps it (the truth
+# column), so the state is at most one tick old, and the frame is stamped with the state's own
+# time, the way a sensor stamps its exposure.
 Pose = Callable[[], tuple[float, FloatArray, FloatArray]]
 
 
 class SimCamera:
-    """A CameraBackend: frames rendered at fps of loop time while recording, stills on demand."""
+    """A CameraBackend: frames at fps of simulated time while recording (see catch_up), stills
+    on demand."""
 
     video_suffix = ".frames"
     still_suffix = ".png"
@@ -256,7 +259,7 @@ class SimCamera:
         self._period_s = 1.0 / fps
         self._folder: Path | None = None
         self._pts: TextIO | None = None
-        self._timer: asyncio.TimerHandle | None = None
+        self._next_frame_s = 0.0
         self._frames = 0
         self._first_s: float | None = None
         self.render_count = 0
@@ -276,10 +279,11 @@ class SimCamera:
         self._pts = pts.open("w")
         self._pts.write(PTS_HEADER + "\n")
         self._folder, self._frames, self._first_s = video, 0, None
-        self._timer = self._loop.call_at(self._loop.time(), self._frame)
+        self._next_frame_s = self._loop.time()
 
-    def _frame(self) -> None:
-        if self._folder is None or self._pts is None:
+    def catch_up(self) -> None:
+        """Render the next frame if recording and it is due (the runner calls this each tick)."""
+        if self._folder is None or self._pts is None or self._loop.time() < self._next_frame_s:
             return
         t_s, image = self._image(self._video)
         if self._first_s is None:
@@ -289,14 +293,13 @@ class SimCamera:
         self._pts.write(f"{us // 1000}.{us % 1000:03}\n")
         self._pts.flush()
         self._frames += 1
-        self._timer = self._loop.call_at(self._loop.time() + self._period_s, self._frame)
+        # Keep the cadence; a frame that came late (a slow tick) does not bunch the next ones.
+        self._next_frame_s = max(self._next_frame_s + self._period_s, self._loop.time())
 
     def stop_segment(self) -> tuple[int, float | None]:
-        if self._timer is not None:
-            self._timer.cancel()
         if self._pts is not None:
             self._pts.close()
-        self._folder, self._pts, self._timer = None, None, None
+        self._folder, self._pts = None, None
         return self._frames, self._first_s
 
     def frames(self) -> int:

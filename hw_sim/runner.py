@@ -321,13 +321,23 @@ def _platform(
     disk: SimDisk,
     camera: SimCamera | None = None,
 ) -> Platform:
-    """The simulated robot's platform; without a camera, as a robot without picamera2."""
+    """The simulated robot's platform; without a camera, as a robot without picamera2.
+
+    The camera's frames ride on the truth column, read once per control tick (the physics just
+    stepped to the tick): no timer of their own (hw_sim/camera.py says why)."""
+
+    def truth() -> Mapping[str, float]:
+        row = world.truth()
+        if camera is not None:
+            camera.catch_up()
+        return row
+
     return Platform(
         i2c=world.bus,
         bus_name=world.bus.name,
         worker=SimBusWorker(world.bus),
         modem_port=modem_port,
-        truth=world.truth,
+        truth=truth,
         truth_columns=TRUTH_COLUMNS,
         wall_time=lambda: SIM_EPOCH_UNIX_S + loop.time(),
         camera=camera,

@@ -26,9 +26,7 @@ the guard cannot see (closures, default arguments, class attributes, C code) are
 from __future__ import annotations
 
 import asyncio
-import heapq
 import importlib.abc
-import itertools
 import selectors
 import sys
 import threading
@@ -39,27 +37,6 @@ from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from importlib.machinery import ModuleSpec
 from typing import Any
-
-
-class _OrderedTimer(asyncio.TimerHandle):
-    """A TimerHandle ordered by (time, creation): simultaneous timers run first made, first."""
-
-    def __init__(
-        self,
-        when: float,
-        callback: Callable[..., object],
-        args: Sequence[Any],
-        loop: asyncio.AbstractEventLoop,
-        context: Any,
-        seq: int,
-    ) -> None:
-        super().__init__(when, callback, args, loop, context)
-        self._seq = seq
-
-    def __lt__(self, other: object) -> bool:
-        if isinstance(other, _OrderedTimer):
-            return (self._when, self._seq) < (other._when, other._seq)  # type: ignore[attr-defined]
-        return super().__lt__(other)  # type: ignore[operator]
 
 
 class _VirtualSelector(selectors.BaseSelector):
@@ -112,24 +89,7 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
     def __init__(self) -> None:
         self.clock = VirtualClock()
         self._held_s: float | None = None  # seconds held by the job running inline, if any
-        self._timer_seq = itertools.count()
         super().__init__(selector=_VirtualSelector(self.clock))
-
-    def call_at(  # type: ignore[override]  # typeshed's generic signature; same behaviour
-        self, when: float, callback: Callable[..., object], *args: Any, context: Any = None
-    ) -> asyncio.TimerHandle:
-        """asyncio's call_at, with timers due at the same instant run in the order they were
-        made. asyncio orders its heap by time only, so the order of two timers due together
-        depends on every other timer that passed through the heap: one more timer anywhere (a
-        camera frame) would reorder the daemon's sensor reads and ticks and change the run."""
-        if when is None:
-            raise TypeError("when cannot be None")
-        if self.is_closed():
-            raise RuntimeError("Event loop is closed")
-        timer = _OrderedTimer(when, callback, args, self, context, next(self._timer_seq))
-        heapq.heappush(self._scheduled, timer)  # type: ignore[attr-defined]
-        timer._scheduled = True  # type: ignore[attr-defined]
-        return timer
 
     def time(self) -> float:
         return self.clock.now_s if self._held_s is None else self.clock.now_s + self._held_s

@@ -3,11 +3,12 @@
 A CameraBackend does the blocking work (picamera2 on the robot: drivers/camera.py; a renderer of
 the simulated pool in hw_sim/camera.py); every call to it goes through a worker (a thread of its
 own on the robot), so nothing here blocks the event loop or the control tick. Requests are
-decided at once (`request` returns the NAK reason, or None) and carried out in order by `run`,
-which also cuts segments every `camera.segment_s` and stops a recording when the free disk falls
-below `camera.min_free_mb`. Each segment is three files: the video, its frame timestamps (`.pts`,
-picamera2's FileOutput format under a `# timecode format v2` line: ms since the first frame) and
-a `.json` with the loop-clock time of that first frame, so every frame maps to a telemetry row.
+decided at once (`request` returns the NAK reason, or None) and carried out in order by `run`;
+at each `poll` (every CHECK_S) it also cuts segments every `camera.segment_s` and stops a
+recording when the free disk falls below `camera.min_free_mb`. Each segment is three files: the
+video, its frame timestamps (`.pts`, picamera2's FileOutput format under a `# timecode format v2`
+line: ms since the first frame) and a `.json` with the loop-clock time of that first frame, so
+every frame maps to a telemetry row.
 """
 
 from __future__ import annotations
@@ -30,7 +31,8 @@ from zodiaq_fw.link.commands import CameraAction, NakReason
 log = logging.getLogger(__name__)
 
 MB = 1 << 20
-# While recording, the free disk is checked and the segment's length looked at this often (s).
+# The free disk is checked, and a recording's segment length looked at, this often (s): the
+# daemon's health task calls Camera.poll (the camera keeps no timer of its own).
 CHECK_S = 1.0
 PTS_HEADER = "# timecode format v2"
 
@@ -152,7 +154,7 @@ class Camera:
             absent = "camera.enabled is false"
         self._fault = "" if self._backend is not None else absent
         self._opened = False
-        self._queue: asyncio.Queue[CameraAction] = asyncio.Queue()
+        self._queue: asyncio.Queue[CameraAction | None] = asyncio.Queue()  # None: a poll
         self._segment: Path | None = None
         self._segment_started_s = 0.0
         self._segments = 0
@@ -195,6 +197,11 @@ class Camera:
         self._queue.put_nowait(action)
         return None
 
+    def poll(self) -> None:
+        """Time for the periodic checks (the daemon calls this every CHECK_S)."""
+        if self._queue.empty():
+            self._queue.put_nowait(None)
+
     def _room(self) -> bool:
         return disk_ok(self._free, self.cfg.min_free_mb)
 
@@ -219,17 +226,14 @@ class Camera:
         self._opened = True
         self._notify("camera", f"camera ready, media in {self.media_dir}")
         while not self._fault:
-            try:
-                action: CameraAction | None = await asyncio.wait_for(self._queue.get(), CHECK_S)
-            except TimeoutError:
-                action = None
+            action = await self._queue.get()
             try:
                 await self._carry_out(action, loop.time())
             except Exception as err:
                 await self._abandon(f"camera failed: {err}")
 
     async def _carry_out(self, action: CameraAction | None, now_s: float) -> None:
-        """One request (None: none came within CHECK_S), then the recording's checks."""
+        """One request (None: a poll), then the recording's checks."""
         if action is None or self.recording:
             await self._check_disk()
         if action is CameraAction.STILL:

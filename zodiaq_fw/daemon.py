@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from zodiaq_fw.camera import CHECK_S as CAMERA_CHECK_S
 from zodiaq_fw.camera import Camera
 from zodiaq_fw.command_link import CommandLink
 from zodiaq_fw.config import Config, config_to_dict
@@ -558,15 +559,19 @@ class Daemon:
             await asyncio.sleep(next_s - loop.time())
 
     async def _health_task(self) -> None:
-        """Once a second: every motor HAT checked (set up again if it lost its set-up), and the
-        modem's state."""
+        """Once a second: every motor HAT checked (set up again if it lost its set-up), the
+        modem's state, and the camera's checks (free disk, segment length)."""
         assert self.motors.bank is not None
         addresses = self.motors.bank.hat_addresses
         loop = asyncio.get_running_loop()
         next_s = dict.fromkeys(HAT_PARTS, loop.time())
         next_full_s = dict.fromkeys(HAT_PARTS, loop.time())
+        next_camera_s = loop.time()
         while True:
             now = loop.time()
+            if now >= next_camera_s:
+                self.camera.poll()
+                next_camera_s = now + CAMERA_CHECK_S
             for part, address in zip(HAT_PARTS, addresses):
                 if now >= next_s[part]:
                     full = now >= next_full_s[part]

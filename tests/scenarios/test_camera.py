@@ -372,7 +372,11 @@ def test_with_no_picamera2_at_all_the_daemon_runs_and_camera_commands_say_why(
 
     if importlib.util.find_spec("picamera2") is not None:
         pytest.skip("picamera2 is installed here")
-    monkeypatch.setattr(hw_sim.runner, "sim_camera", lambda cam, *_: Picamera2Camera(cam))
+    class RobotCamera(Picamera2Camera):
+        def catch_up(self) -> None:  # the runner's frame hook: a real camera keeps its own time
+            pass
+
+    monkeypatch.setattr(hw_sim.runner, "sim_camera", lambda cam, *_: RobotCamera(cam))
     scn = _write(
         tmp_path,
         "no-picamera2",

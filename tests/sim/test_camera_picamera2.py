@@ -145,8 +145,14 @@ def test_the_role_records_segments_on_the_standin(tmp_path: Path) -> None:
     cfg = dataclasses.replace(CFG, media_dir=str(tmp_path), segment_s=10.0)
     camera = _role(cfg, Picamera2Camera(cfg, module=STANDIN), notes)
 
+    async def poll() -> None:  # the daemon's health task
+        while True:
+            camera.poll()
+            await asyncio.sleep(1.0)
+
     async def scenario() -> None:
         runner = asyncio.create_task(camera.run())
+        poller = asyncio.create_task(poll())
         await asyncio.sleep(0.1)
         assert camera.request(CameraAction.RECORD) is None
         await asyncio.sleep(0.1)
@@ -156,8 +162,9 @@ def test_the_role_records_segments_on_the_standin(tmp_path: Path) -> None:
         assert camera.request(CameraAction.STOP) is None
         await asyncio.sleep(0.1)
         await camera.close()
-        runner.cancel()
-        await asyncio.gather(runner, return_exceptions=True)
+        for task in (runner, poller):
+            task.cancel()
+        await asyncio.gather(runner, poller, return_exceptions=True)
 
     loop = VirtualTimeLoop()
     try:

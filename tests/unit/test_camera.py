@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 
 from hw_sim.vtime import VirtualTimeLoop
 from zodiaq_fw.camera import (
+    CHECK_S,
     MB,
     Camera,
     disk_ok,
@@ -130,13 +131,20 @@ def _camera(tmp_path: Path, disk: Disk, **cfg: object) -> tuple[Camera, FakeCame
 
 
 def _run(camera: Camera, script) -> None:  # type: ignore[no-untyped-def]
+    async def poll() -> None:  # the daemon's health task, once a second
+        while True:
+            camera.poll()
+            await asyncio.sleep(CHECK_S)
+
     async def main() -> None:
         runner = asyncio.create_task(camera.run())
+        poller = asyncio.create_task(poll())
         await asyncio.sleep(0.01)
         await script()
         await camera.close()
-        runner.cancel()
-        await asyncio.gather(runner, return_exceptions=True)
+        for task in (runner, poller):
+            task.cancel()
+        await asyncio.gather(runner, poller, return_exceptions=True)
 
     loop = VirtualTimeLoop()
     try:
