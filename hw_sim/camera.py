@@ -25,7 +25,6 @@ F = (W/2) / tan(hfov/2); pixel (i, j) covers [j, j+1) x [i, i+1).
 
 from __future__ import annotations
 
-import asyncio
 import dataclasses
 import math
 import struct
@@ -244,7 +243,7 @@ class SimCamera:
         mount: Mounting,
         pool: Pool,
         pose: Pose,
-        loop: asyncio.AbstractEventLoop,
+        now_s: Callable[[], float],
         fps: float = SIM_FPS,
     ) -> None:
         self._still = Renderer(mount, pool)
@@ -255,14 +254,13 @@ class SimCamera:
         )
         self._video = Renderer(video, pool)
         self._pose = pose
-        self._loop = loop
+        self._now_s = now_s
         self._period_s = 1.0 / fps
         self._folder: Path | None = None
         self._pts: TextIO | None = None
         self._next_frame_s = 0.0
         self._frames = 0
         self._first_s: float | None = None
-        self.render_count = 0
 
     def open(self) -> None:
         """A daemon starting finds the camera idle: a killed one's recording died with it."""
@@ -271,7 +269,6 @@ class SimCamera:
     def _image(self, renderer: Renderer) -> tuple[float, npt.NDArray[np.uint8]]:
         """The frame time (the plant's) and the image."""
         t_s, position_w, rot_bw = self._pose()
-        self.render_count += 1
         return t_s, renderer.render(position_w, rot_bw)
 
     def start_segment(self, video: Path, pts: Path) -> None:
@@ -279,11 +276,11 @@ class SimCamera:
         self._pts = pts.open("w")
         self._pts.write(PTS_HEADER + "\n")
         self._folder, self._frames, self._first_s = video, 0, None
-        self._next_frame_s = self._loop.time()
+        self._next_frame_s = self._now_s()
 
     def catch_up(self) -> None:
         """Render the next frame if recording and it is due (the runner calls this each tick)."""
-        if self._folder is None or self._pts is None or self._loop.time() < self._next_frame_s:
+        if self._folder is None or self._pts is None or self._now_s() < self._next_frame_s:
             return
         t_s, image = self._image(self._video)
         if self._first_s is None:
@@ -294,7 +291,7 @@ class SimCamera:
         self._pts.flush()
         self._frames += 1
         # Keep the cadence; a frame that came late (a slow tick) does not bunch the next ones.
-        self._next_frame_s = max(self._next_frame_s + self._period_s, self._loop.time())
+        self._next_frame_s = max(self._next_frame_s + self._period_s, self._now_s())
 
     def stop_segment(self) -> tuple[int, float | None]:
         if self._pts is not None:

@@ -311,7 +311,7 @@ def sim_camera(
         plant = world.plant
         return plant.t_s, plant.position_m, plant.R_bw
 
-    return SimCamera(mount, pool, pose, loop, params.camera_fps)
+    return SimCamera(mount, pool, pose, loop.time, params.camera_fps)
 
 
 def _platform(

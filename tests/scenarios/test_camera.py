@@ -372,6 +372,7 @@ def test_with_no_picamera2_at_all_the_daemon_runs_and_camera_commands_say_why(
 
     if importlib.util.find_spec("picamera2") is not None:
         pytest.skip("picamera2 is installed here")
+
     class RobotCamera(Picamera2Camera):
         def catch_up(self) -> None:  # the runner's frame hook: a real camera keeps its own time
             pass

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,6 +17,7 @@ from hw_sim.camera import (
     Mounting,
     Pool,
     Renderer,
+    SimCamera,
     png_bytes,
     read_png,
 )
@@ -109,3 +111,27 @@ def test_looking_down_sees_the_floor_and_its_grid() -> None:
         near_floor.mean(),
         near_grid.mean(),
     )
+
+
+def test_sim_camera_frames_ride_on_the_tick_at_its_own_rate(tmp_path: Path) -> None:
+    clock = {"t": 10.0}
+
+    def pose() -> tuple[float, np.ndarray, np.ndarray]:
+        return clock["t"] - 0.01, np.array([0.0, 0.0, -3.0]), LEVEL  # the plant, a step behind
+
+    cam = SimCamera(FORWARD, Pool(floor_depth_m=10.0), pose, lambda: clock["t"], fps=2.0)
+    cam.open()
+    cam.start_segment(tmp_path / "seg.frames", tmp_path / "seg.pts")
+    for k in range(61):  # 3 s of 20 Hz ticks
+        clock["t"] = 10.0 + 0.05 * k
+        cam.catch_up()
+    frames, first_s = cam.stop_segment()
+    assert frames == 7 and first_s == pytest.approx(9.99)  # at 10.0, 10.5, ..., 13.0
+    lines = (tmp_path / "seg.pts").read_text().splitlines()
+    assert lines[0] == "# timecode format v2"
+    assert [float(x) for x in lines[1:]] == pytest.approx([500.0 * i for i in range(7)], abs=1e-3)
+    pngs = sorted((tmp_path / "seg.frames").glob("*.png"))
+    assert [p.name for p in pngs][:2] == ["000001.png", "000002.png"] and len(pngs) == 7
+    assert read_png(pngs[0].read_bytes()).shape == (60, 80, 3), "video at half size"
+    cam.catch_up()
+    assert cam.frames() == 0, "nothing rendered once stopped"
