@@ -42,12 +42,15 @@ def _cells(path: Path, line: int) -> dict[str, str]:
     return dict(zip(lines[0].split(","), lines[line].split(","), strict=True))
 
 
-def test_columns_are_the_documented_36() -> None:
-    assert len(TELEMETRY_COLUMNS) == 36, f"want 36 columns, got {len(TELEMETRY_COLUMNS)}"
+def test_columns_are_the_documented_48() -> None:
+    assert len(TELEMETRY_COLUMNS) == 48, f"want 48 columns, got {len(TELEMETRY_COLUMNS)}"
     assert TELEMETRY_COLUMNS[10] == "thr_1" and TELEMETRY_COLUMNS[21] == "thr_12"
     assert TELEMETRY_COLUMNS[22:26] == ("temp_c", "rh_pct", "failsafes", "fs_action")
     assert TELEMETRY_COLUMNS[26] == "health_ms5837" and TELEMETRY_COLUMNS[32] == "health_modem"
-    assert TELEMETRY_COLUMNS[-3:] == ("driven_mask", "tick_late_ms", "camera_recording")
+    assert TELEMETRY_COLUMNS[33:36] == ("driven_mask", "tick_late_ms", "failed_mask")
+    assert TELEMETRY_COLUMNS[36] == "wrench_tz_nm" and TELEMETRY_COLUMNS[40] == "unalloc_tz_nm"
+    assert TELEMETRY_COLUMNS[44:47] == ("scale_depth", "scale_heading", "scale_planar")
+    assert TELEMETRY_COLUMNS[-1] == "camera_recording"
 
 
 def test_header_is_written_and_on_disk_at_once(tmp_path: Path) -> None:
@@ -80,8 +83,9 @@ def test_row_formatting(tmp_path: Path) -> None:
             },
         )
         assert log.rows_written == 1
-    # thr_5..thr_12 empty, then rh_pct and the 12 failsafe/health/driven/late/camera columns empty.
-    want = "12.346,HOLD,1.23457,,359.988,,,,1.5e-07,,,,-0.8,0" + "," * 9 + "21.5" + "," * 14
+    # thr_5..thr_12 empty, then rh_pct and the 24 failsafe, health, driven, late, allocation
+    # and camera columns empty.
+    want = "12.346,HOLD,1.23457,,359.988,,,,1.5e-07,,,,-0.8,0" + "," * 9 + "21.5" + "," * 26
     want += '"a, b"'
     got = _disk_lines(path)[1]
     assert got == want, f"want {want!r}, got {got!r}"
@@ -95,6 +99,42 @@ def test_missing_none_and_nan_give_empty_cells(tmp_path: Path) -> None:
     assert cells["depth_m"] == "" and cells["heading_deg"] == "", f"got {cells}"
     assert cells["pitch_deg"] == "" and cells["mode"] == "", f"got {cells}"
     assert cells["roll_deg"] == "2" and cells["t_s"] == "1.000", f"got {cells}"
+
+
+def _mixed_rows() -> list[dict[str, Any]]:
+    """Rows of changing shapes and types, as a run's ticks and its oddities give them."""
+    rows: list[dict[str, Any]] = []
+    for k in range(40):
+        row: dict[str, Any] = {
+            "t_s": 0.05 * k if k % 7 else None,
+            "mode": ("IDLE", "HOLD", "a, b", 'say "x"')[k % 4],
+            "depth_m": (None, 1.0 / (k + 1), math.nan, np.float64(k), math.inf)[k % 5],
+            "thr_1": (0, -0.8, True, np.int64(3), np.float32(0.25))[k % 5],
+            "failsafes": k,
+        }
+        if k % 3:
+            row["heading_deg"] = 359.987654 * k
+        rows.append(row)
+    return rows
+
+
+def test_rows_of_a_known_shape_are_formatted_as_cell_by_cell(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The per-shape %-format (every tick) writes exactly what the general path writes."""
+    fast, slow = tmp_path / "fast.csv", tmp_path / "slow.csv"
+    with TelemetryLog(fast) as log:
+        for k, row in enumerate(_mixed_rows()):
+            log.write(100.0 + k, row)
+        made = [t for t in log._templates.values() if t]
+        assert len(made) >= 5, f"the fast path made only {len(made)} formats"
+    monkeypatch.setattr("zodiaq_fw.logs._MAX_TEMPLATES", 0)  # no template: every row by cells
+    with TelemetryLog(slow) as log:
+        for k, row in enumerate(_mixed_rows()):
+            log.write(100.0 + k, row)
+    got, want = _disk_lines(fast), _disk_lines(slow)
+    assert len(want) == 41 and '"a, b"' in want[3] and ",inf," in want[5], f"got {want[:6]}"
+    assert got == want, f"first difference: {next(p for p in zip(got, want) if p[0] != p[1])}"
 
 
 def test_t_s_in_the_row_overrides_now_s(tmp_path: Path) -> None:
@@ -392,7 +432,7 @@ def test_sigkill_leaves_every_complete_line_parseable(tmp_path: Path) -> None:
 def test_rotation_by_size_gives_parts_that_each_parse(tmp_path: Path) -> None:
     path = tmp_path / "run" / "telemetry.csv"
     header_bytes = len(_HEADER)
-    max_bytes = header_bytes + 100  # two rows of about 45 B
+    max_bytes = header_bytes + 125  # two rows of about 57 B
     rotated: list[Path] = []
     with TelemetryLog(path, flush_s=1.0, max_file_bytes=max_bytes, on_rotate=rotated.append) as log:
         for k in range(9):
