@@ -19,6 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from zodiaq_fw.camera import CHECK_S as CAMERA_CHECK_S
+from zodiaq_fw.camera import Camera
 from zodiaq_fw.command_link import CommandLink
 from zodiaq_fw.config import Config, config_to_dict
 from zodiaq_fw.control.allocation_ft import FtModel, can_hold
@@ -100,6 +102,8 @@ HAT_PARTS = ("hat0", "hat1", "hat2")
 # Every part whose faults are reported (once each way) and whose health is logged.
 PARTS = ("ms5837", "bno055", "sht31", *HAT_PARTS, "modem", "motors", "telemetry")
 MIB = 1 << 20
+# Longest wait for the camera to close its segment at shutdown (after the motors), s.
+CAMERA_CLOSE_S = 5.0
 
 
 def command_limits(cfg: Config) -> CommandLimits:
@@ -182,11 +186,21 @@ class Daemon:
         self.platform = platform
         self.run_dir = run_dir
         self.tick_observers: list[TickObserver] = []
+        self.camera = Camera(
+            cfg.camera,
+            platform.camera,
+            platform.camera_worker,
+            platform.wall_time,
+            self._event,
+            absent=platform.camera_absent,
+            free_bytes=platform.disk_free,
+        )
         self.helm = Helm(
             command_limits(cfg),
             cfg.safety,
             zero_depth=self._zero_depth_here,
             compass=lambda: self.estimator.compass,
+            camera=self.camera.request,
             failed_motors=frozenset(cfg.motors.failed),
         )
         self.link: CommandLink | None = None
@@ -211,6 +225,8 @@ class Daemon:
         self._last_out: PilotOutput | None = None
         self._ready_s: float | None = None
         self.ready = asyncio.Event()  # set once depth and heading estimates exist
+        self._ticking = asyncio.Event()  # set by the first control tick (the camera waits for it)
+        self._camera_job: asyncio.Task[None] | None = None
         self.failsafe_log: list[dict[str, Any]] = []  # {at_s (loop time), kind, action, cause}
         self.exit_reason = ""  # why run() returned non-zero, one line
         self._stop = asyncio.Event()
@@ -292,6 +308,7 @@ class Daemon:
                 asyncio.create_task(self._control_task()),
             ]
             self.watchdog.start()
+            self._camera_job = asyncio.create_task(self._run_camera())
             stop_wait = asyncio.create_task(self._stop.wait())
             done, _ = await asyncio.wait([*tasks, stop_wait], return_when=asyncio.FIRST_COMPLETED)
             stop_wait.cancel()
@@ -323,6 +340,11 @@ class Daemon:
         stopping began, so no tick can restart them), then every task, then the logs."""
         if not self._killed:
             await self._stop_motors()
+        if self._camera_job is not None:
+            self._camera_job.cancel()
+            await asyncio.gather(self._camera_job, return_exceptions=True)
+            if not self._killed:
+                await self._stop_camera()
         for task in [*tasks, *self._background]:
             task.cancel()
         await asyncio.gather(*tasks, *self._background, return_exceptions=True)
@@ -339,6 +361,18 @@ class Daemon:
                 record.close()
             except OSError as err:  # a full card: the journal still has it
                 log.error("closing %s: %s", record.path, err)
+
+    async def _run_camera(self) -> None:
+        """The camera starts once the control loop runs (a slow or failing camera never holds
+        up the motors or the sensors)."""
+        await self._ticking.wait()
+        await self.camera.run()
+
+    async def _stop_camera(self) -> None:
+        try:
+            await asyncio.wait_for(self.camera.close(), CAMERA_CLOSE_S)
+        except TimeoutError:
+            self._event("fault", "camera did not close its segment in time", level="error")
 
     async def _start_motors(self) -> None:
         missing = await self.motors.start()
@@ -601,15 +635,19 @@ class Daemon:
             await asyncio.sleep(next_s - loop.time())
 
     async def _health_task(self) -> None:
-        """Once a second: every motor HAT checked (set up again if it lost its set-up), and the
-        modem's state."""
+        """Once a second: every motor HAT checked (set up again if it lost its set-up), the
+        modem's state, and the camera's checks (free disk, segment length)."""
         assert self.motors.bank is not None
         addresses = self.motors.bank.hat_addresses
         loop = asyncio.get_running_loop()
         next_s = dict.fromkeys(HAT_PARTS, loop.time())
         next_full_s = dict.fromkeys(HAT_PARTS, loop.time())
+        next_camera_s = loop.time()
         while True:
             now = loop.time()
+            if now >= next_camera_s:
+                self.camera.poll()
+                next_camera_s = now + CAMERA_CHECK_S
             for part, address in zip(HAT_PARTS, addresses):
                 if now >= next_s[part]:
                     full = now >= next_full_s[part]
@@ -687,6 +725,7 @@ class Daemon:
     async def _tick(self, now: float, dt_s: float, late_s: float = 0.0) -> None:
         """One control tick at loop time now, dt_s after the last; late_s after it was due."""
         self.watchdog.feed()
+        self._ticking.set()
         if self.watchdog.take_trip():
             self._loop_stalled = True
         vert_accel = self._last_out.vertical_accel_mps2 if self._last_out else 0.0
@@ -785,6 +824,8 @@ class Daemon:
             mode=self.helm.mode_code,
             failsafes=self.helm.safety.mask,
             supply_v=self.link.supply_v if self.link else None,
+            recording=self.camera.recording,
+            camera_fault=bool(self.camera.fault),
         )
 
     def _can_hold(self, hats_lost: tuple[int, ...]) -> bool:
@@ -856,6 +897,7 @@ class Daemon:
             # t == t: not NaN (the cache holds NaN where a write failed, else a finite throttle)
             "driven_mask": sum([bit for bit, t in zip(_MOTOR_BITS, driven) if t == t]),
             "tick_late_ms": 1000.0 * late_s,
+            "camera_recording": int(self.camera.recording),
             "failed_mask": sum(_MOTOR_BITS[m - 1] for m in self._failed),
             **self._health_row(now),
         }

@@ -67,6 +67,7 @@ TELEMETRY_COLUMNS: tuple[str, ...] = (
     "scale_depth",
     "scale_heading",
     "scale_planar",
+    "camera_recording",
 )
 """Columns every telemetry CSV starts with; thr_i = omega_i / omega_max of motor Mi (signed), as
 commanded. failsafes: bitmask of latched failsafes (control/safety.py FailsafeKind bits);
@@ -77,7 +78,8 @@ started (a tick that cannot keep its rate shows here); failed_mask: bit i set wh
 is left out of the allocation (declared failed, or on a lost HAT); wrench_*: the wrench the
 allocation achieves per its model, [tau_z (N m), Fx, Fy, Fz (N)] in the body frame about the CM;
 unalloc_*: the demand it could not give (demand less achieved, same units); scale_*: the share
-(0..1) of the depth, heading and planar demand granted."""
+(0..1) of the depth, heading and planar demand granted; camera_recording: 1 while the camera
+records."""
 
 TRUTH_COLUMNS: tuple[str, ...] = (
     "true_x_m",
@@ -94,6 +96,8 @@ i2c_busy_ms: the simulated bus's wire time since the previous row."""
 EVENT_LEVELS: tuple[str, ...] = ("info", "warning", "error")
 
 _STRING_COLUMNS = frozenset({"mode", "fs_action"})
+# Columns added after the first logs were written: a log without them still reads (all nan).
+_LATER_COLUMNS = frozenset({"camera_recording"})
 DEFAULT_MAX_FILE_BYTES = 50 << 20
 """Size (B) past which a log continues in its next part: 50 MiB."""
 
@@ -593,7 +597,7 @@ def read_telemetry(path: Path | str) -> dict[str, np.ndarray | list[str]]:
     if not rows:
         raise ValueError(f"{path}: empty file (no complete header line)")
     header, body = rows[0], rows[1:]
-    missing = [name for name in TELEMETRY_COLUMNS if name not in header]
+    missing = [n for n in TELEMETRY_COLUMNS if n not in header and n not in _LATER_COLUMNS]
     if missing:
         shown = ", ".join(missing[:4]) + (", ..." if len(missing) > 4 else "")
         raise ValueError(f"{path}: not a telemetry CSV, header lacks {shown}")
@@ -616,4 +620,6 @@ def read_telemetry(path: Path | str) -> dict[str, np.ndarray | list[str]]:
                 result[name] = _numeric_column(name, cells, 2, path)
             except ValueError:
                 result[name] = list(cells)
+    for name in _LATER_COLUMNS - set(header):
+        result[name] = np.full(len(body), np.nan)
     return result

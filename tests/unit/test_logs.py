@@ -42,14 +42,15 @@ def _cells(path: Path, line: int) -> dict[str, str]:
     return dict(zip(lines[0].split(","), lines[line].split(","), strict=True))
 
 
-def test_columns_are_the_documented_47() -> None:
-    assert len(TELEMETRY_COLUMNS) == 47, f"want 47 columns, got {len(TELEMETRY_COLUMNS)}"
+def test_columns_are_the_documented_48() -> None:
+    assert len(TELEMETRY_COLUMNS) == 48, f"want 48 columns, got {len(TELEMETRY_COLUMNS)}"
     assert TELEMETRY_COLUMNS[10] == "thr_1" and TELEMETRY_COLUMNS[21] == "thr_12"
     assert TELEMETRY_COLUMNS[22:26] == ("temp_c", "rh_pct", "failsafes", "fs_action")
     assert TELEMETRY_COLUMNS[26] == "health_ms5837" and TELEMETRY_COLUMNS[32] == "health_modem"
     assert TELEMETRY_COLUMNS[33:36] == ("driven_mask", "tick_late_ms", "failed_mask")
     assert TELEMETRY_COLUMNS[36] == "wrench_tz_nm" and TELEMETRY_COLUMNS[40] == "unalloc_tz_nm"
-    assert TELEMETRY_COLUMNS[-3:] == ("scale_depth", "scale_heading", "scale_planar")
+    assert TELEMETRY_COLUMNS[44:47] == ("scale_depth", "scale_heading", "scale_planar")
+    assert TELEMETRY_COLUMNS[-1] == "camera_recording"
 
 
 def test_header_is_written_and_on_disk_at_once(tmp_path: Path) -> None:
@@ -82,9 +83,9 @@ def test_row_formatting(tmp_path: Path) -> None:
             },
         )
         assert log.rows_written == 1
-    # thr_5..thr_12 empty, then rh_pct and the 23 failsafe, health, driven, late and allocation
-    # columns empty.
-    want = "12.346,HOLD,1.23457,,359.988,,,,1.5e-07,,,,-0.8,0" + "," * 9 + "21.5" + "," * 25
+    # thr_5..thr_12 empty, then rh_pct and the 24 failsafe, health, driven, late, allocation
+    # and camera columns empty.
+    want = "12.346,HOLD,1.23457,,359.988,,,,1.5e-07,,,,-0.8,0" + "," * 9 + "21.5" + "," * 26
     want += '"a, b"'
     got = _disk_lines(path)[1]
     assert got == want, f"want {want!r}, got {got!r}"
@@ -626,3 +627,12 @@ def test_prune_old_runs_measures_the_real_disk_by_default(tmp_path: Path) -> Non
     _make_runs(tmp_path, ["20250101-000000"])
     assert prune_old_runs(tmp_path, 1) == [], "any disk has a byte free"
     assert prune_old_runs(tmp_path, 1 << 62) == [tmp_path / "20250101-000000"]
+
+
+def test_a_log_from_before_the_camera_still_reads(tmp_path: Path) -> None:
+    older = [c for c in TELEMETRY_COLUMNS if c != "camera_recording"]
+    path = tmp_path / "old.csv"
+    path.write_text(",".join(older) + "\n" + ",".join(["1.0", "HOLD"] + [""] * (len(older) - 2)))
+    path.write_text(path.read_text() + "\n")
+    log = read_telemetry(path)
+    assert np.isnan(log["camera_recording"]).all() and len(log["camera_recording"]) == 1
