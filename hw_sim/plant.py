@@ -207,11 +207,25 @@ class PlantParams:
         cls, overrides: Mapping[str, Any], base: PlantParams | None = None
     ) -> PlantParams:
         """base (the defaults) with scenario overrides; unknown keys, bad values: ValueError."""
-        allowed = [field.name for field in dataclasses.fields(cls)]
+        allowed = [field.name for field in dataclasses.fields(cls)] + list(PER_MOTOR_KEYS)
         for key in overrides:
             if key not in allowed:
                 raise ValueError(f"plant.{key}: unknown key; allowed: {', '.join(allowed)}")
-        return dataclasses.replace(base, **overrides) if base is not None else cls(**overrides)
+        fields = {k: v for k, v in overrides.items() if k not in PER_MOTOR_KEYS}
+        params = dataclasses.replace(base, **fields) if base is not None else cls(**fields)
+        if "motor_gain" in overrides:
+            gains = list(params.motor_gains)
+            for motor, gain in _as_motor_gain(overrides["motor_gain"]).items():
+                gains[motor - 1] = gain
+            params = dataclasses.replace(params, motor_gains=tuple(gains))
+        if "motor_reversed" in overrides:
+            reversed_ = _as_motor_list("motor_reversed", overrides["motor_reversed"])
+            polarity = tuple(
+                -sign if i + 1 in reversed_ else sign
+                for i, sign in enumerate(params.motor_polarity)
+            )
+            params = dataclasses.replace(params, motor_polarity=polarity)
+        return params
 
     @classmethod
     def as_built(cls, seed: int) -> PlantParams:
@@ -248,6 +262,9 @@ class PlantParams:
 
 
 PRESETS = ("as_built",)
+# Scenario shorthands over the per-motor tuples: motor_gain {7: 0.6} sets motor_gains[6];
+# motor_reversed [3] flips motor_polarity[2] (the wiring reversed).
+PER_MOTOR_KEYS = ("motor_gain", "motor_reversed")
 """Scenario `plant: {preset: ...}` names (PlantParams.as_built)."""
 
 
@@ -284,15 +301,39 @@ def _as_matrix3(name: str, value: Any) -> tuple[tuple[float, float, float], ...]
 
 
 def _as_failed_motors(value: Any) -> tuple[int, ...]:
+    return _as_motor_list("failed_motors", value)
+
+
+def _is_motor(motor: Any) -> bool:
+    return not isinstance(motor, bool) and isinstance(motor, int) and 1 <= motor <= MOTOR_COUNT
+
+
+def _as_motor_list(name: str, value: Any) -> tuple[int, ...]:
     if isinstance(value, (str, bytes)) or not isinstance(value, Sequence):
-        raise ValueError(f"plant.failed_motors: {value!r} is not a list of motor numbers 1..12")
+        raise ValueError(f"plant.{name}: {value!r} is not a list of motor numbers 1..12")
     motors = tuple(value)
     for motor in motors:
-        if isinstance(motor, bool) or not isinstance(motor, int) or not 1 <= motor <= MOTOR_COUNT:
-            raise ValueError(f"plant.failed_motors: {value!r}: {motor!r} is not a motor 1..12")
+        if not _is_motor(motor):
+            raise ValueError(f"plant.{name}: {value!r}: {motor!r} is not a motor 1..12")
     if len(set(motors)) != len(motors):
-        raise ValueError(f"plant.failed_motors: {value!r} names a motor twice")
+        raise ValueError(f"plant.{name}: {value!r} names a motor twice")
     return motors
+
+
+def _as_motor_gain(value: Any) -> dict[int, float]:
+    """plant.motor_gain: {motor: gain}, over motor_gains (the others keep theirs)."""
+    if not isinstance(value, Mapping):
+        raise ValueError(f"plant.motor_gain: {value!r} is not a mapping of motor 1..12 to gain")
+    gains = {}
+    for motor, gain in value.items():
+        if not _is_motor(motor):
+            raise ValueError(f"plant.motor_gain: {motor!r} is not a motor 1..12")
+        if isinstance(gain, bool) or not isinstance(gain, (int, float)) or not gain >= 0.0:
+            raise ValueError(f"plant.motor_gain: M{motor}: {gain!r} is not a gain >= 0")
+        if not math.isfinite(gain):
+            raise ValueError(f"plant.motor_gain: M{motor}: {gain!r} is not finite")
+        gains[motor] = float(gain)
+    return gains
 
 
 def _as_polarity(value: Any) -> tuple[int, ...]:

@@ -392,3 +392,35 @@ def test_overrides_convert_lists_and_keep_sensor_keys() -> None:
     assert params.heading_noise_deg == 1.5
     assert params.thrust_scale == 0.9
     assert PlantParams.with_overrides({}) == PlantParams()
+
+
+def test_per_motor_shorthands_set_one_motor_over_the_tuples() -> None:
+    params = PlantParams.with_overrides({"motor_gain": {7: 0.6}, "motor_reversed": [3]})
+    assert params.motor_gains == (1.0,) * 6 + (0.6,) + (1.0,) * 5
+    assert params.motor_polarity == (1, 1, -1) + (1,) * 9
+    # Over a preset: the drawn gains of the other motors are kept.
+    built = PlantParams.as_built(2)
+    over = PlantParams.with_overrides({"motor_gain": {11: 0.6}}, base=built)
+    assert over.motor_gains[10] == 0.6
+    assert over.motor_gains[:10] == built.motor_gains[:10]
+    # A reversal flips the wiring sign it is given.
+    flipped = PlantParams.with_overrides({"motor_polarity": [-1] + [1] * 11, "motor_reversed": [1]})
+    assert flipped.motor_polarity == (1,) * 12
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "match"),
+    [
+        ("motor_gain", [0.6], r"plant\.motor_gain: \[0\.6\] is not a mapping"),
+        ("motor_gain", {13: 0.6}, r"plant\.motor_gain: 13 is not a motor"),
+        ("motor_gain", {"7": 0.6}, r"plant\.motor_gain: '7' is not a motor"),
+        ("motor_gain", {7: -0.1}, r"plant\.motor_gain: M7: -0\.1 is not a gain"),
+        ("motor_gain", {7: float("inf")}, r"plant\.motor_gain: M7: inf is not finite"),
+        ("motor_reversed", 3, r"plant\.motor_reversed: 3 is not a list"),
+        ("motor_reversed", [0], r"plant\.motor_reversed: \[0\]: 0 is not a motor"),
+        ("motor_reversed", [3, 3], r"plant\.motor_reversed: \[3, 3\] names a motor twice"),
+    ],
+)
+def test_per_motor_shorthands_reject_bad_values(key: str, value: object, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        PlantParams.with_overrides({key: value})
