@@ -56,7 +56,7 @@ class SimRunError(RuntimeError):
 
 def sim_config(cfg: Config, state_dir: Path) -> Config:
     """The robot's config with this run's files: link key and sequences, the saved depth zero,
-    the compass calibration."""
+    the compass and motor calibrations."""
     depth = dataclasses.replace(cfg.sensors.depth, zero_file=str(state_dir / "surface_pressure"))
     imu = dataclasses.replace(cfg.sensors.imu, compass_file=str(state_dir / "compass.json"))
     link = dataclasses.replace(
@@ -64,8 +64,12 @@ def sim_config(cfg: Config, state_dir: Path) -> Config:
         key_file=str(state_dir / "link.key"),
         sequence_file=str(state_dir / "robot.seq"),
     )
+    motors = dataclasses.replace(cfg.motors, calibration_file=str(state_dir / "motors.json"))
     return dataclasses.replace(
-        cfg, sensors=dataclasses.replace(cfg.sensors, depth=depth, imu=imu), link=link
+        cfg,
+        sensors=dataclasses.replace(cfg.sensors, depth=depth, imu=imu),
+        link=link,
+        motors=motors,
     )
 
 
@@ -82,11 +86,11 @@ def make_state_files(state_dir: Path, seed: int) -> bytes:
     """This run's robot state as after preparing a dive; returns the pre-shared key.
 
     A fresh key (mode 0600, deterministic for the seed), no sequence numbers used yet, no depth
-    zero (the daemon takes its own on deck: _zero_on_deck), no compass calibration (each run's
-    robot is its own), no dive in progress.
+    zero (the daemon takes its own on deck: _zero_on_deck), no compass or motor calibration
+    (each run's robot is its own), no dive in progress.
     """
     state_dir.mkdir(parents=True, exist_ok=True)
-    stale_files = ("surface_pressure", "compass.json")
+    stale_files = ("surface_pressure", "compass.json", "motors.json")
     for stale in (*state_dir.glob("*.seq"), *(state_dir / name for name in stale_files)):
         stale.unlink(missing_ok=True)
     (state_dir / DIVE_MARKER).unlink(missing_ok=True)

@@ -195,6 +195,14 @@ class MotorsConfig:
             max_len=N_MOTORS,
         ),
     )
+    calibration_file: str = field(
+        default="/var/lib/zodiaq/motors.json",
+        metadata=_meta(
+            doc="where `calibrate motors` (the self-test) keeps each motor's polarity correction "
+            "(times its wiring polarity) and thrust gain (used by the ft allocation); loaded "
+            "at start when present"
+        ),
+    )
 
 
 @dataclass(frozen=True, kw_only=True)

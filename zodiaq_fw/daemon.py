@@ -10,6 +10,7 @@ the motors first, then flushes the logs.
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import logging
 import math
 import signal
@@ -29,6 +30,7 @@ from zodiaq_fw.control.estimation import Estimate, Estimator, EstimatorParams
 from zodiaq_fw.control.health import PartHealth
 from zodiaq_fw.control.helm import Helm
 from zodiaq_fw.control.modes import Mode, Setpoints
+from zodiaq_fw.control.motor_selftest import Model, MotorCal, SelftestReport
 from zodiaq_fw.control.pilot import Pilot, PilotOutput, PilotParams
 from zodiaq_fw.control.safety import (
     UNCLEAN_RESTART_DEPTH_M,
@@ -48,8 +50,10 @@ from zodiaq_fw.hal import (
     MotorOutput,
     Platform,
     read_compass,
+    read_motor_cal,
     read_saved_zero,
     save_compass,
+    save_motor_cal,
     save_zero,
 )
 from zodiaq_fw.link.commands import Command, CommandLimits, NakReason
@@ -111,9 +115,14 @@ def command_limits(cfg: Config) -> CommandLimits:
     )
 
 
-def pilot_params(cfg: Config) -> PilotParams:
-    """The pilot's model and gains from the configuration."""
-    normals = face_normals_rule() if cfg.motors.normals == "rule" else np.array(cfg.motors.normals)
+def _normals(cfg: Config) -> np.ndarray:
+    return face_normals_rule() if cfg.motors.normals == "rule" else np.array(cfg.motors.normals)
+
+
+def pilot_params(cfg: Config, gains: tuple[float, ...] | None = None) -> PilotParams:
+    """The pilot's model and gains from the configuration; gains: each motor's thrust relative
+    to the model (the motor self-test's), used by the ft allocation (the pair law ignores them)."""
+    normals = _normals(cfg)
     mixing = PairMixingModel.build(
         normals, cfg.motors.k_f_nspr, cfg.motors.k_q_nmspr, np.array(cfg.robot.cm_offset_m)
     )
@@ -127,6 +136,7 @@ def pilot_params(cfg: Config) -> PilotParams:
             cfg.motors.k_q_nmspr,
             np.array(cfg.robot.cm_offset_m),
             cap_radps,
+            gains,
         )
     return PilotParams(
         mixing=mixing,
@@ -154,6 +164,18 @@ def pilot_params(cfg: Config) -> PilotParams:
         ),
         blind_throttle=cfg.safety.blind_ascent_throttle,
         ft=ft,
+    )
+
+
+def selftest_model(cfg: Config) -> Model:
+    """What the motor self-test compares the robot's response with (control/motor_selftest.py)."""
+    return Model(
+        normals_z=tuple(float(n[2]) for n in _normals(cfg)),
+        k_f_nspr=cfg.motors.k_f_nspr,
+        k_q_nmspr=cfg.motors.k_q_nmspr,
+        omega_max_radps=cfg.motors.omega_max_radps,
+        inertia_zz_kgm2=cfg.robot.inertia_zz_kgm2,
+        mass_kg=cfg.robot.mass_kg + cfg.robot.added_mass_kg,
     )
 
 
@@ -188,9 +210,11 @@ class Daemon:
             zero_depth=self._zero_depth_here,
             compass=lambda: self.estimator.compass,
             failed_motors=frozenset(cfg.motors.failed),
+            selftest_model=selftest_model(cfg),
         )
         self.link: CommandLink | None = None
         self.pilot = Pilot(pilot_params(cfg))
+        self.motor_cal = MotorCal()  # in use (the config's wiring and model until one is loaded)
         self._hat_motors: dict[int, frozenset[int]] = {}  # HAT address -> its motors
         for w in cfg.motors.wiring:
             self._hat_motors[w.hat_address] = self._hat_motors.get(w.hat_address, frozenset()) | {
@@ -401,6 +425,7 @@ class Daemon:
         self.estimator.set_zero(zero)
         self._load_compass()
         self._load_failed_motors()
+        await self._load_motor_cal()
         await self.imu.start()
         await self.env.start()
 
@@ -485,6 +510,51 @@ class Daemon:
             hard_iron_ut=[round(v, 3) for v in cal.hard_iron_ut],
             soft_iron=[round(v, 4) for v in cal.soft_iron],
         )
+
+    async def _load_motor_cal(self) -> None:
+        path = Path(self.cfg.motors.calibration_file)
+        try:
+            cal = read_motor_cal(path)
+        except ValueError as err:
+            self._event("selftest", f"{err}: using the config's wiring and model", level="warning")
+            return
+        if cal is not None:
+            await self._apply_motor_cal(cal)
+            self._event("selftest", f"motor calibration loaded from {path}: {_cal_note(cal)}")
+
+    async def _apply_motor_cal(self, cal: MotorCal) -> None:
+        """Polarity fixes to the driver, gains to the allocator (ft; the pair law has none)."""
+        self.motor_cal = cal
+        await self.motors.set_polarity_fix(cal.polarity)
+        if self.pilot.params.ft is not None:
+            self.pilot.params = pilot_params(self.cfg, cal.gains)
+
+    async def _keep_selftest(self, result: SelftestReport | str) -> None:
+        """Log the whole report, save the calibration it gives, then use it; dead motors are
+        declared failed (kept like MOTOR_STATE's). A refused test changes nothing."""
+        if isinstance(result, str):
+            self._event("selftest", f"motor self-test failed: {result}", level="warning")
+            return
+        cal = self.motor_cal.updated(result)
+        self._event(
+            "selftest",
+            f"motor self-test: {result.describe()}",
+            level="info" if result.not_ok_mask == 0 else "warning",
+            motors=[dataclasses.asdict(r) for r in result.motors],
+            not_ok_mask=result.not_ok_mask,
+            model_ratio=round(result.model_ratio, 4),
+            polarity=list(cal.polarity),
+            gains=list(cal.gains),
+        )
+        try:
+            await self._file_io(save_motor_cal, Path(self.cfg.motors.calibration_file), cal)
+        except OSError as err:
+            self._event("fault", f"cannot keep the motor calibration: {err}", level="warning")
+        await self._apply_motor_cal(cal)
+        dead = frozenset(result.of("dead"))
+        if dead - self.helm.failed_motors:
+            self.helm.failed_motors = self.helm.failed_motors | dead
+            self._event("helm", f"{_motor_list(dead)} declared failed by the self-test")
 
     async def _file_io(self, fn: Callable[..., None], *args: Any) -> None:
         await self.platform.file_worker.call(fn, *args)
@@ -705,6 +775,8 @@ class Daemon:
             self._event("helm", note)
         if (compass := self.helm.take_compass()) is not None:
             self._spawn(self._keep_compass(compass))
+        if (selftest := self.helm.take_selftest()) is not None:
+            self._spawn(self._keep_selftest(selftest))
         if self.helm.armed_since_s is not None and not self._dive_marked:
             self._dive_marked = True
             self._spawn(self._file_io(self._mark_dive))
@@ -885,6 +957,12 @@ _SCALE_COLUMNS = ("scale_depth", "scale_heading", "scale_planar")
 
 def _motor_list(motors: frozenset[int] | set[int]) -> str:
     return ", ".join(f"M{m}" for m in sorted(motors))
+
+
+def _cal_note(cal: MotorCal) -> str:
+    reversed_ = {i for i, p in enumerate(cal.polarity, start=1) if p < 0}
+    gains = " ".join(f"{g:.2f}" for g in cal.gains)
+    return f"reversed {_motor_list(reversed_) or 'none'}; gains {gains}"
 
 
 # DIRECT and BLIND do not need an estimate; this stands in while the sensors have not answered.

@@ -24,6 +24,7 @@ from zodiaq_fw.config import Config
 from zodiaq_fw.control.compass_cal import CompassCal
 from zodiaq_fw.control.depth_zero import DepthZero
 from zodiaq_fw.control.estimation import DepthReading
+from zodiaq_fw.control.motor_selftest import MotorCal
 from zodiaq_fw.drivers.bno055 import BNO055Imu, ImuReading
 from zodiaq_fw.drivers.motors import MotorBank, MotorWiring
 from zodiaq_fw.drivers.ms5837 import MS5837
@@ -236,8 +237,8 @@ def save_zero(path: Path, zero: DepthZero) -> None:
     replace_durably(path, f"{zero.pressure_pa:.1f}{taken}\n".encode())
 
 
-def read_compass(path: Path) -> CompassCal | None:
-    """The compass calibration kept in `path`; None if there is none; ValueError if unreadable."""
+def _read_kept(path: Path, parse: Callable[[str], T]) -> T | None:
+    """A calibration kept in `path`; None if there is none; ValueError if unreadable."""
     try:
         text = path.read_text()
     except FileNotFoundError:
@@ -245,9 +246,25 @@ def read_compass(path: Path) -> CompassCal | None:
     except (OSError, UnicodeDecodeError) as err:
         raise ValueError(f"{path}: {err}") from err
     try:
-        return CompassCal.from_json(text)
+        return parse(text)
     except ValueError as err:
         raise ValueError(f"{path}: {err}") from err
+
+
+def read_compass(path: Path) -> CompassCal | None:
+    """The compass calibration kept in `path`; None if there is none; ValueError if unreadable."""
+    return _read_kept(path, CompassCal.from_json)
+
+
+def read_motor_cal(path: Path) -> MotorCal | None:
+    """The motor calibration kept in `path`; None if there is none; ValueError if unreadable."""
+    return _read_kept(path, MotorCal.from_json)
+
+
+def save_motor_cal(path: Path, cal: MotorCal) -> None:
+    """Keep the motor calibration (replaced whole: a crash leaves the old one or the new)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    replace_durably(path, cal.to_json().encode())
 
 
 def save_compass(path: Path, cal: CompassCal) -> None:
@@ -328,12 +345,26 @@ class MotorOutput:
         self._platform = platform
         self.bank: MotorBank | None = None
         self._stopping = False
+        self._polarity_fix: tuple[int, ...] = (1,) * len(cfg.motors.wiring)
+
+    def _polarities(self) -> list[int]:
+        by_motor = {w.motor: w.polarity for w in self._cfg.wiring}
+        return [by_motor[m] * fix for m, fix in enumerate(self._polarity_fix, start=1)]
+
+    async def set_polarity_fix(self, fix: tuple[int, ...]) -> None:
+        """Correct the config's wiring polarity of each motor (times fix[i], motor 1 first): the
+        motor self-test's finding, applied in the driver so the allocator sees a normal motor."""
+        self._polarity_fix = tuple(fix)
+        if self.bank is not None:
+            await self._platform.worker.call(self.bank.set_polarities, self._polarities())
 
     async def start(self) -> dict[int, str]:
         """Set up every HAT that answers and stop its motors; returns the missing ones
         (address -> why), whose motors could not be stopped."""
+        polarity = dict(enumerate(self._polarities(), start=1))
         wiring = [
-            MotorWiring(w.motor, w.hat_address, w.channel, w.polarity) for w in self._cfg.wiring
+            MotorWiring(w.motor, w.hat_address, w.channel, polarity[w.motor])
+            for w in self._cfg.wiring
         ]
         self.bank = await self._platform.worker.call(
             MotorBank,

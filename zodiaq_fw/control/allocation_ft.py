@@ -117,7 +117,10 @@ class FtModel:
         k_q: float,
         cm_offset_m: np.ndarray,
         cap_radps: float,
+        gains: Sequence[float] | None = None,
     ) -> FtModel:
+        """gains: each motor's thrust and torque relative to the model (the self-test's
+        estimate, motor_selftest.py); column i is scaled by gains[i], its bound is unchanged."""
         n = np.asarray(normals, dtype=float)
         r_g = np.asarray(cm_offset_m, dtype=float)
         row_scale = np.array([k_q, k_f, k_f, k_f]) * cap_radps
@@ -128,6 +131,9 @@ class FtModel:
             thrust[1:, i] = force
         thrust = thrust * cap_radps / row_scale[:, None]
         spin_yaw = -k_q * n[:, 2] * cap_radps / row_scale[0]
+        if gains is not None:
+            g = np.asarray(gains, dtype=float)
+            thrust, spin_yaw = thrust * g, spin_yaw * g
         triples = np.array(list(itertools.combinations(range(N_MOTORS), 3)))
         v = thrust.T  # (12, 4) spin-free columns
         e0 = np.zeros((len(triples), 4))

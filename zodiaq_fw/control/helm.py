@@ -6,8 +6,9 @@ action overrides the operator and any mission. A command is either refused (with
 reason, and nothing changes) or carried out; leaving IDLE needs the pre-arm checks. ZERO_DEPTH and
 CALIBRATE have effects outside the setpoints (the sensor's zero, the compass correction): the
 helm asks its caller for the zero through `zero_depth`, and hands a finished compass calibration
-over through `take_compass`. MOTOR_STATE changes the declared failed motors (`failed_motors`, any
-mode, even under a failsafe: it is knowledge, not motion); the caller applies and keeps them.
+over through `take_compass`, a finished motor self-test through `take_selftest`. MOTOR_STATE
+changes the declared failed motors (`failed_motors`, any mode, even under a failsafe: it is
+knowledge, not motion); the caller applies and keeps them.
 """
 
 from __future__ import annotations
@@ -22,15 +23,19 @@ from zodiaq_fw.control.compass_cal import CompassCal, CompassFit
 from zodiaq_fw.control.estimation import Estimate
 from zodiaq_fw.control.missions import (
     CAL_MIN_DEPTH_M,
+    SELFTEST_THROTTLE,
     CompassCalibration,
     Mission,
+    MotorSelfTest,
     build_mission,
 )
 from zodiaq_fw.control.modes import MOTION_COMMANDS, Mode, ModeManager, Setpoints
+from zodiaq_fw.control.motor_selftest import Model, SelftestReport
 from zodiaq_fw.control.safety import Action, FailsafeKind, Firing, Safety, Snapshot, prearm
 from zodiaq_fw.link.commands import (
     AccelCommand,
     CalibrateCommand,
+    CalibrationKind,
     CameraCommand,
     ClearCommand,
     Command,
@@ -74,6 +79,7 @@ class Helm:
     zero_depth: Callable[[], bool]  # re-zero the depth sensor now; False if it cannot
     compass: Callable[[], CompassCal] = CompassCal  # the correction in use (default: none)
     failed_motors: frozenset[int] = frozenset()  # declared failed (config, then MOTOR_STATE)
+    selftest_model: Model | None = None  # what the motor self-test compares with (None: refused)
     modes: ModeManager = field(init=False)
     safety: Safety = field(init=False)
     mission: Mission | None = None
@@ -83,6 +89,7 @@ class Helm:
     _blind_since_s: float | None = None
     _pending: list[Firing] = field(default_factory=list)
     _compass_result: CompassFit | str | None = None
+    _selftest_result: SelftestReport | str | None = None
 
     def __post_init__(self) -> None:
         c = self.safety_cfg
@@ -188,6 +195,8 @@ class Helm:
             if self.mission.done:
                 if isinstance(self.mission, CompassCalibration):
                     self._compass_result = self.mission.result
+                elif isinstance(self.mission, MotorSelfTest):
+                    self._selftest_result = self.mission.result
                 else:
                     self.notes.append("mission complete")
                 self.mission = None
@@ -214,19 +223,32 @@ class Helm:
         result, self._compass_result = self._compass_result, None
         return result
 
+    def take_selftest(self) -> SelftestReport | str | None:
+        """A motor self-test finished since the last call: the report, or why there is none."""
+        result, self._selftest_result = self._selftest_result, None
+        return result
+
     def take_notes(self) -> list[str]:
         """What the helm decided on its own since the last call (for the event log)."""
         notes, self.notes = self.notes, []
         return notes
 
     def _start_calibration(self, cmd: CalibrateCommand, est: Estimate | None) -> NakReason | None:
-        """Start a calibration turn: only from HOLD (no mission), with a heading, at depth."""
+        """Start a calibration: only from HOLD (no mission), with depth and heading, at depth."""
         if (reason := validate(cmd, self.limits)) is not None:
             return reason
         holding = self.modes.mode is Mode.HOLD and self.mission is None
-        if not holding or est is None or not est.heading_ok or est.depth_m < CAL_MIN_DEPTH_M:
+        if not holding or est is None or not (est.heading_ok and est.depth_ok):
             return NakReason.BUSY
-        self.mission = CompassCalibration(previous=self.compass())
+        if est.depth_m < CAL_MIN_DEPTH_M:
+            return NakReason.BUSY
+        if cmd.what is CalibrationKind.MOTORS:
+            if self.selftest_model is None:
+                return NakReason.UNSUPPORTED
+            throttle = min(SELFTEST_THROTTLE, self.limits.cap)
+            self.mission = MotorSelfTest(model=self.selftest_model, throttle=throttle)
+        else:
+            self.mission = CompassCalibration(previous=self.compass())
         return None
 
     def _blind(self, now_s: float, est: Estimate | None, sp: Setpoints) -> Setpoints:

@@ -7,12 +7,22 @@ careful end state for a robot under water; an operator command or MISSION_ABORT 
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from zodiaq_fw.control.attitude import wrap_deg
 from zodiaq_fw.control.compass_cal import CompassCal, CompassFit, CompassSample, fit_compass
 from zodiaq_fw.control.estimation import Estimate
+from zodiaq_fw.control.motor_selftest import (
+    BASE_WINDOW_S,
+    Model,
+    Pulse,
+    Sample,
+    SelftestReport,
+    analyse,
+)
+from zodiaq_fw.geometry import N_MOTORS
 from zodiaq_fw.link.commands import (
     AccelCommand,
     Command,
@@ -43,6 +53,17 @@ CAL_SETTLE_S = 5.0  # hold still before turning
 CAL_SLACK_S = 60.0  # the turn may lag its setpoint this long before the calibration gives up
 TURN_DONE_MARGIN_DEG = 5.0  # the turn counts as done this close to CAL_TURN_DEG
 CAL_MIN_DEPTH_M = 0.3  # deep enough that the surface's waves and the air do not move it
+# Motor self-test: each motor alone for SELFTEST_PULSE_S, each way, then HOLD until the robot is
+# still again (24 pulses: about 6 min). At 0.7 of omega_max a side motor turns the robot by about
+# 1.5 deg/s in 4 s and moves it 8 mm vertically: clear of the gyro's and the depth sensor's
+# noise, small enough that the robot stays where it is tested.
+SELFTEST_THROTTLE = 0.7
+SELFTEST_PULSE_S = 4.0
+SELFTEST_SETTLE_S = 5.0  # HOLD at least this long after a pulse,
+SELFTEST_SETTLE_MAX_S = 30.0  # and until still, but no longer than this (then pulse anyway):
+STILL_RATE_RADPS = 0.0035  # still: yaw rate under 0.2 deg/s,
+STILL_VZ_MPS = 0.002  # vertical speed under 2 mm/s,
+STILL_HEADING_DEG = 2.0  # and back within 2 deg of the heading held at the start,
 
 
 @dataclass
@@ -130,6 +151,85 @@ class CompassCalibration(Mission):
             return [HeadingCommand((self._start_heading_deg + setpoint_deg) % 360.0)]
         self.done = True
         return [HeadingCommand(self._start_heading_deg)]
+
+
+@dataclass
+class MotorSelfTest(Mission):
+    """Each motor alone, each way, open loop (DIRECT), between holds; then analyse the response.
+
+    The depth and heading loops are off during a pulse (DIRECT) so that the response is the
+    motor's alone; after it the robot goes back to the depth and heading held at the start.
+    `result` holds the report (control/motor_selftest.py) or why there is none once done.
+    """
+
+    model: Model | None = None
+    throttle: float = SELFTEST_THROTTLE
+    pulses: list[Pulse] = field(default_factory=list)
+    result: SelftestReport | str | None = None
+    _depth_m: float = 0.0
+    _heading_deg: float = 0.0
+    _next_s: float = 0.0  # settling: the next pulse may start from then on, once still
+    _latest_s: float = 0.0  # ... and starts then at the latest
+    _pulse: Pulse | None = None
+    _pulse_start_s: float = 0.0
+    _moved_s: float = 0.0  # the last tick the robot was not still
+    _recent: deque[tuple[float, Sample]] = field(default_factory=deque)
+
+    def step(self, now_s: float, est: Estimate, max_depth_m: float) -> list[Command]:
+        if self.started_s is None:
+            self.started_s = now_s
+            self._settle(now_s)
+            self._depth_m, self._heading_deg = est.depth_m, est.heading_deg
+        if not (est.depth_ok and est.heading_ok):
+            return self._end(f"lost the {'depth' if not est.depth_ok else 'heading'} mid-test")
+        sample = Sample(0.0, est.yaw_rate_radps, est.vz_mps)
+        if self._pulse is not None:
+            t_s = now_s - self._pulse_start_s
+            if t_s < self._pulse.duration_s:
+                self._pulse.samples.append(Sample(t_s, sample.yaw_rate_radps, sample.vz_mps))
+                return []
+            self._pulse = None
+            self._settle(now_s)
+            return self._hold()
+        self._recent.append((now_s, sample))
+        while self._recent and self._recent[0][0] < now_s - BASE_WINDOW_S:
+            self._recent.popleft()
+        if now_s < self._next_s:
+            self._moved_s = now_s
+            return []
+        if not self._still(est):
+            self._moved_s = now_s
+        if now_s - self._moved_s < BASE_WINDOW_S and now_s < self._latest_s:
+            return []
+        if len(self.pulses) == 2 * N_MOTORS:
+            assert self.model is not None
+            return self._end(analyse(self.pulses, self.model))
+        motor, backward = divmod(len(self.pulses), 2)
+        throttle = -self.throttle if backward else self.throttle
+        self._pulse = Pulse(motor + 1, throttle, SELFTEST_PULSE_S)
+        self._pulse.samples = [
+            Sample(t - now_s, s.yaw_rate_radps, s.vz_mps) for t, s in self._recent if t < now_s
+        ]
+        self._pulse_start_s = now_s
+        self.pulses.append(self._pulse)
+        return [MotorsCommand.of({motor + 1: throttle})]
+
+    def _settle(self, now_s: float) -> None:
+        self._next_s, self._latest_s = now_s + SELFTEST_SETTLE_S, now_s + SELFTEST_SETTLE_MAX_S
+
+    def _still(self, est: Estimate) -> bool:
+        return (
+            abs(est.yaw_rate_radps) < STILL_RATE_RADPS
+            and abs(est.vz_mps) < STILL_VZ_MPS
+            and abs(wrap_deg(est.heading_deg - self._heading_deg)) < STILL_HEADING_DEG
+        )
+
+    def _hold(self) -> list[Command]:
+        return [DepthCommand(self._depth_m), HeadingCommand(self._heading_deg)]
+
+    def _end(self, result: SelftestReport | str) -> list[Command]:
+        self.result, self.done = result, True
+        return self._hold()
 
 
 def _square() -> Mission:

@@ -12,6 +12,7 @@ adafruit_pca9685 compute them, but only the bytes that changed go out, in one tr
 motor (a small throttle change is one or two OFF bytes). MotorKit still does the set-up.
 """
 
+import dataclasses
 import errno
 import logging
 import math
@@ -288,6 +289,19 @@ class MotorBank:
     def last_throttles(self) -> tuple[float, ...]:
         """Throttles last written (before polarity), motor 1 first; NaN where a write failed."""
         return tuple(self._last)
+
+    def set_polarities(self, polarities: Sequence[int]) -> None:
+        """Each motor's wiring polarity (+-1, motor 1 first), e.g. corrected by the self-test;
+        a changed motor is written again at the next set_throttles."""
+        if len(polarities) != len(self._wiring) or any(p not in (1, -1) for p in polarities):
+            raise ValueError(f"set_polarities: {list(polarities)!r}: want 12 of +1/-1")
+        with self._lock:
+            for i, (w, polarity) in enumerate(zip(self._wiring, polarities)):
+                if w.polarity != polarity:
+                    self._last[i] = math.nan
+            self._wiring = tuple(
+                dataclasses.replace(w, polarity=int(p)) for w, p in zip(self._wiring, polarities)
+            )
 
     def set_throttles(self, throttles: Sequence[float]) -> tuple[float, ...]:
         """Command ``throttles`` (index 0 = motor 1); return what was commanded (before polarity).

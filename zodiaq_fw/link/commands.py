@@ -119,6 +119,7 @@ class CameraAction(IntEnum):
 
 class CalibrationKind(IntEnum):
     COMPASS = 1  # turn once in HOLD, fit hard and soft iron (control/compass_cal.py)
+    MOTORS = 2  # pulse each motor each way, judge its response (control/motor_selftest.py)
 
 
 class MotorStateKind(IntEnum):
@@ -255,7 +256,11 @@ THROTTLES = Field(
 )
 MISSION = Choice("mission", MissionId, "a built-in mission")
 CAMERA_ACTION = Choice("action", CameraAction, "start/stop recording, still: one picture")
-CALIBRATION = Choice("what", CalibrationKind, "compass: one slow turn in HOLD, at depth")
+CALIBRATION = Choice(
+    "what",
+    CalibrationKind,
+    "compass: one slow turn in HOLD, at depth; motors: the motor self-test (4 min, at depth)",
+)
 MOTOR = Field("motor", "", 1, "B", 0, N_MOTORS, f"motor number 1..{N_MOTORS}")
 MOTOR_STATE = Choice("state", MotorStateKind, "failed: left out of the allocation; ok: used again")
 
