@@ -416,7 +416,7 @@ def _forge(header: int, seq: int, args: bytes, address: int = ADDR) -> bytes:
         (0x89, b"\x00\x01\x80", NakReason.BAD_VALUE),  # MOTORS throttle -128
         (0x8A, b"\x05", NakReason.BAD_VALUE),  # unknown mission
         (0x8D, b"\x00", NakReason.BAD_VALUE),  # unknown camera action
-        (0x8F, b"\x02", NakReason.BAD_VALUE),  # unknown calibration
+        (0x8F, b"\x03", NakReason.BAD_VALUE),  # unknown calibration
         (0x8F, b"", NakReason.BAD_VALUE),  # CALIBRATE without its argument
     ],
 )

@@ -170,7 +170,7 @@ def analyse(pulses: Sequence[Pulse], model: Model) -> SelftestReport | str:
     magnitude = {m: abs(_mean(r)) for m, r in yaw_ratio.items()}
     scale = statistics.median(magnitude.values())
     noise = statistics.median(errors)
-    snr = scale / noise if noise > 0.0 else math.inf
+    snr = scale / noise if noise > 0.0 else (math.inf if scale > 0.0 else 0.0)
     if snr < MIN_SNR:
         return (
             f"too noisy: the median motor's response is {snr:.1f} standard errors, "

@@ -1,0 +1,265 @@
+"""The motor self-test: the pure analysis on synthetic responses, the mission's sequence, the
+helm's refusals and the calibration file."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from zodiaq_fw.config import SafetyConfig
+from zodiaq_fw.control.allocation_ft import FtModel
+from zodiaq_fw.control.estimation import Estimate
+from zodiaq_fw.control.helm import MISSION_MODE_CODE, Helm
+from zodiaq_fw.control.missions import SELFTEST_PULSE_S, SELFTEST_THROTTLE, MotorSelfTest
+from zodiaq_fw.control.motor_selftest import (
+    END_WINDOW_S,
+    Model,
+    MotorCal,
+    Pulse,
+    Sample,
+    SelftestReport,
+    analyse,
+)
+from zodiaq_fw.control.safety import Snapshot
+from zodiaq_fw.geometry import face_normals_rule
+from zodiaq_fw.hal import read_motor_cal, save_motor_cal
+from zodiaq_fw.link.commands import (
+    CalibrateCommand,
+    CalibrationKind,
+    CommandLimits,
+    DepthCommand,
+    HeadingCommand,
+    HoldCommand,
+    MotorsCommand,
+    NakReason,
+)
+
+NORMALS = face_normals_rule()
+MODEL = Model(
+    normals_z=tuple(float(n[2]) for n in NORMALS),
+    k_f_nspr=3.313e-3,
+    k_q_nmspr=3.231e-4,
+    omega_max_radps=13.614,
+    inertia_zz_kgm2=0.17,
+    mass_kg=15.1,
+)
+TICK_S = 0.05
+
+
+def pulses(
+    gains: dict[int, float] | None = None,
+    reversed_: tuple[int, ...] = (),
+    noise: float = 0.02,
+    seed: int = 0,
+    heave_noise: float = 0.3,
+) -> list[Pulse]:
+    """One pulse each way per motor; the response is the model's times the motor's gain (sign
+    flipped for a reversed motor's yaw), plus noise as a fraction of a side motor's response."""
+    rng = np.random.default_rng(seed)
+    gains = gains or {}
+    out = []
+    for motor in range(1, 13):
+        for throttle in (SELFTEST_THROTTLE, -SELFTEST_THROTTLE):
+            p = Pulse(motor, throttle, SELFTEST_PULSE_S)
+            yaw, heave = MODEL.predicted(p)
+            g = gains.get(motor, 1.0)
+            yaw *= g * (-1.0 if motor in reversed_ else 1.0)
+            heave *= g
+            side_yaw, side_heave = (abs(v) for v in MODEL.predicted(Pulse(3, 0.7, p.duration_s)))
+            for t in np.arange(-1.0, SELFTEST_PULSE_S, TICK_S):
+                at_end = t >= SELFTEST_PULSE_S - END_WINDOW_S
+                p.samples.append(
+                    Sample(
+                        float(t),
+                        (yaw if at_end else 0.0) + rng.normal() * noise * side_yaw,
+                        (heave if at_end else 0.0) + rng.normal() * heave_noise * side_heave,
+                    )
+                )
+            out.append(p)
+    return out
+
+
+def verdicts(report: SelftestReport | str) -> dict[int, str]:
+    assert isinstance(report, SelftestReport), report
+    return {r.motor: r.verdict for r in report.motors if r.verdict != "ok"}
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_a_healthy_robot_has_twelve_ok_motors(seed: int) -> None:
+    report = analyse(pulses(seed=seed), MODEL)
+    assert verdicts(report) == {}
+    assert isinstance(report, SelftestReport) and report.not_ok_mask == 0
+    assert all(r.gain == pytest.approx(1.0, abs=0.05) for r in report.motors)
+    assert report.describe().startswith("all 12 motors ok")
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_a_reversed_a_dead_and_a_weak_motor_are_found(seed: int) -> None:
+    report = analyse(pulses({8: 0.0, 11: 0.6}, reversed_=(3,), seed=seed), MODEL)
+    assert verdicts(report) == {3: "reversed", 8: "dead", 11: "weak"}
+    assert isinstance(report, SelftestReport)
+    assert report.motors[10].gain == pytest.approx(0.6, abs=0.05)
+    assert report.motors[2].gain == pytest.approx(1.0, abs=0.05)
+    assert report.not_ok_mask == (1 << 2) | (1 << 7) | (1 << 10)
+    assert "dead M8; reversed M3; weak M11" in report.describe()
+
+
+def test_the_gain_is_relative_to_the_median_motor() -> None:
+    # A robot whose every motor is 30 % short of the model: a shared model error, not a fault.
+    report = analyse(pulses({m: 0.7 for m in range(1, 13)}), MODEL)
+    assert verdicts(report) == {}
+    assert isinstance(report, SelftestReport)
+    assert report.model_ratio == pytest.approx(0.7, abs=0.03)
+
+
+def test_a_motor_whose_directions_disagree_is_uncertain() -> None:
+    ps = pulses()
+    backward = ps[2 * 4 + 1]  # M5 backward: pushed during it (its response halved)
+    assert backward.motor == 5 and backward.throttle < 0
+    for i, s in enumerate(backward.samples):
+        if s.t_s >= SELFTEST_PULSE_S - END_WINDOW_S:
+            backward.samples[i] = dataclasses.replace(s, yaw_rate_radps=s.yaw_rate_radps * 0.5)
+    report = analyse(ps, MODEL)
+    assert verdicts(report) == {5: "uncertain"}
+    assert isinstance(report, SelftestReport) and "directions differ" in report.motors[4].why
+
+
+def test_no_yaw_but_a_vertical_response_is_uncertain_not_dead() -> None:
+    ps = pulses()
+    for p in ps[2 * 6 : 2 * 6 + 2]:  # M7: its yaw gone, its heave kept
+        p.samples = [dataclasses.replace(s, yaw_rate_radps=0.0) for s in p.samples]
+    report = analyse(ps, MODEL)
+    assert verdicts(report) == {7: "uncertain"}
+
+
+def test_too_noisy_pulses_are_refused_with_the_reason() -> None:
+    report = analyse(pulses(noise=1.0), MODEL)
+    assert isinstance(report, str) and report.startswith("too noisy"), report
+
+
+def test_missing_pulses_or_samples_are_refused() -> None:
+    ps = pulses()
+    assert "want all 12" in str(analyse(ps[:-2], MODEL))
+    assert "one pulse each way" in str(analyse(ps[:-1] + [ps[-2]], MODEL))
+    ps[0].samples = ps[0].samples[-3:]
+    assert "too few samples" in str(analyse(ps, MODEL))
+
+
+# -- the calibration --------------------------------------------------------------------------
+
+
+def test_the_calibration_flips_reversed_motors_and_takes_the_measured_gains() -> None:
+    report = analyse(pulses({8: 0.0, 11: 0.6}, reversed_=(3,)), MODEL)
+    assert isinstance(report, SelftestReport)
+    before = MotorCal(polarity=(1, 1, 1, -1) + (1,) * 8, gains=(1.0,) * 7 + (0.9,) + (1.0,) * 4)
+    after = before.updated(report)
+    assert after.polarity == (1, 1, -1, -1) + (1,) * 8  # M3 flipped, M4's earlier fix kept
+    assert after.gains[10] == pytest.approx(0.6, abs=0.05)
+    assert after.gains[7] == 0.9  # dead: keeps what it had (it is declared failed instead)
+
+
+def test_the_calibration_file_round_trips_and_a_broken_one_is_an_error(tmp_path: Path) -> None:
+    path = tmp_path / "state" / "motors.json"
+    assert read_motor_cal(path) is None
+    cal = MotorCal(polarity=(1, 1, -1) + (1,) * 9, gains=(1.0,) * 10 + (0.6, 1.05))
+    save_motor_cal(path, cal)
+    assert read_motor_cal(path) == cal
+    assert path.stat().st_mode & 0o777 == 0o600
+    for text in ("{", '{"polarity": [1]}', '{"polarity": [1], "gains": [1]}', "[]"):
+        path.write_text(text)
+        with pytest.raises(ValueError, match=str(path)):
+            read_motor_cal(path)
+    with pytest.raises(ValueError, match="gains"):
+        MotorCal(gains=(0.0,) * 12)
+    with pytest.raises(ValueError, match="polarity"):
+        MotorCal(polarity=(2,) * 12)
+
+
+def test_the_ft_allocator_scales_each_motor_s_column_by_its_gain() -> None:
+    args = (NORMALS, 3.313e-3, 3.231e-4, np.array([0.0, 0.0, -0.035]), 10.891)
+    gains = np.linspace(0.6, 1.2, 12)
+    nominal, scaled = FtModel.build(*args), FtModel.build(*args, gains=gains)
+    speeds = np.where(np.arange(12) % 2 == 0, 5.0, -3.0)
+    for i in range(12):
+        one = np.zeros(12)
+        one[i] = speeds[i]
+        assert scaled.wrench(one) == pytest.approx(gains[i] * nominal.wrench(one))
+
+
+# -- the mission and the helm -----------------------------------------------------------------
+LIMITS = CommandLimits(max_depth_m=2.5, cap=0.8, max_accel_mps2=0.1)
+CALIBRATE = CalibrateCommand(CalibrationKind.MOTORS)
+
+
+def still(depth_m: float = 1.0, **flags: bool) -> Estimate:
+    return Estimate(depth_m, 0.0, 40.0, 0.0, 0.0, 0.0, **flags)
+
+
+def snap(now_s: float) -> Snapshot:
+    return Snapshot(now_s, 1.0, 0.05, 0.05, 30.0, 40.0, 1.0, None)
+
+
+def test_the_mission_pulses_each_motor_alone_each_way_between_holds() -> None:
+    mission = MotorSelfTest(model=MODEL)
+    t, issued = 0.0, []
+    while not mission.done and t < 1000.0:
+        issued += [(t, c) for c in mission.step(t, still(), 2.5)]
+        t += TICK_S
+    motors = [(t, c) for t, c in issued if isinstance(c, MotorsCommand)]
+    assert len(motors) == 24
+    for k, (_, cmd) in enumerate(motors):
+        (on,) = [i for i, v in enumerate(cmd.throttles) if v != 0.0]
+        assert on == k // 2
+        assert cmd.throttles[on] == (SELFTEST_THROTTLE if k % 2 == 0 else -SELFTEST_THROTTLE)
+    holds = [c for _, c in issued if not isinstance(c, MotorsCommand)]
+    assert set(holds) == {DepthCommand(1.0), HeadingCommand(40.0)}
+    # A robot that never moves: no response, so the test is refused with the reason.
+    assert isinstance(mission.result, str) and mission.result.startswith("too noisy")
+    assert all(len(p.samples) >= (1.0 + SELFTEST_PULSE_S) / TICK_S - 2 for p in mission.pulses)
+
+
+def test_the_mission_ends_when_the_depth_is_lost() -> None:
+    mission = MotorSelfTest(model=MODEL)
+    mission.step(0.0, still(), 2.5)
+    assert mission.step(0.05, still(depth_ok=False), 2.5) == [
+        DepthCommand(1.0),
+        HeadingCommand(40.0),
+    ]
+    assert mission.done and mission.result == "lost the depth mid-test"
+
+
+def test_the_self_test_only_from_hold_at_depth_and_its_result_goes_to_the_caller() -> None:
+    h = Helm(LIMITS, SafetyConfig(), zero_depth=lambda: True, selftest_model=MODEL)
+    assert h.execute(CALIBRATE, 0.0, still(), snap(0.0)) is NakReason.BUSY  # IDLE
+    assert h.execute(HoldCommand(), 0.0, still(), snap(0.0)) is None
+    assert h.execute(CALIBRATE, 0.1, still(0.2), snap(0.1)) is NakReason.BUSY  # shallow
+    assert h.execute(CALIBRATE, 0.1, still(heading_ok=False), snap(0.1)) is NakReason.BUSY
+    assert h.execute(CALIBRATE, 0.1, still(depth_ok=False), snap(0.1)) is NakReason.BUSY
+    assert h.execute(CALIBRATE, 0.1, still(), snap(0.1)) is None
+    assert isinstance(h.mission, MotorSelfTest) and h.mode_code == MISSION_MODE_CODE
+    assert h.execute(CALIBRATE, 0.2, still(), snap(0.2)) is NakReason.BUSY  # one at a time
+    t, results = 0.2, []
+    while h.mission is not None and t < 1000.0:
+        h.step(t, still(), snap(t))
+        if (result := h.take_selftest()) is not None:
+            results.append(result)
+        t += TICK_S
+    assert len(results) == 1 and str(results[0]).startswith("too noisy")
+    assert h.modes.mode.name == "HOLD" and h.modes.depth_sp_m == 1.0
+
+
+def test_without_a_model_the_self_test_is_unsupported() -> None:
+    h = Helm(LIMITS, SafetyConfig(), zero_depth=lambda: True)
+    h.execute(HoldCommand(), 0.0, still(), snap(0.0))
+    assert h.execute(CALIBRATE, 0.1, still(), snap(0.1)) is NakReason.UNSUPPORTED
+
+
+def test_the_pulse_throttle_respects_a_lower_cap() -> None:
+    limits = dataclasses.replace(LIMITS, cap=0.5)
+    h = Helm(limits, SafetyConfig(), zero_depth=lambda: True, selftest_model=MODEL)
+    h.execute(HoldCommand(), 0.0, still(), snap(0.0))
+    h.execute(CALIBRATE, 0.1, still(), snap(0.1))
+    assert isinstance(h.mission, MotorSelfTest) and h.mission.throttle == 0.5
