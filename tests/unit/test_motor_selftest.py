@@ -3,17 +3,24 @@ helm's refusals and the calibration file."""
 
 from __future__ import annotations
 
+import asyncio
 import dataclasses
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from zodiaq_fw.config import SafetyConfig
+from hw_sim.scenario import SHIPPED_CONFIG
+from zodiaq_fw.config import SafetyConfig, load_config
 from zodiaq_fw.control.allocation_ft import FtModel
 from zodiaq_fw.control.estimation import Estimate
 from zodiaq_fw.control.helm import MISSION_MODE_CODE, Helm
-from zodiaq_fw.control.missions import SELFTEST_PULSE_S, SELFTEST_THROTTLE, MotorSelfTest
+from zodiaq_fw.control.missions import (
+    SELFTEST_PULSE_S,
+    SELFTEST_QUIET_S,
+    SELFTEST_THROTTLE,
+    MotorSelfTest,
+)
 from zodiaq_fw.control.motor_selftest import (
     END_WINDOW_S,
     Model,
@@ -23,7 +30,9 @@ from zodiaq_fw.control.motor_selftest import (
     SelftestReport,
     analyse,
 )
+from zodiaq_fw.control.pilot import Pilot
 from zodiaq_fw.control.safety import Snapshot
+from zodiaq_fw.daemon import Daemon, pilot_params
 from zodiaq_fw.geometry import face_normals_rule
 from zodiaq_fw.hal import read_motor_cal, save_motor_cal
 from zodiaq_fw.link.commands import (
@@ -208,8 +217,12 @@ def test_the_mission_pulses_each_motor_alone_each_way_between_holds() -> None:
     while not mission.done and t < 1000.0:
         issued += [(t, c) for c in mission.step(t, still(), 2.5)]
         t += TICK_S
-    motors = [(t, c) for t, c in issued if isinstance(c, MotorsCommand)]
-    assert len(motors) == 24
+    direct = [(t, c) for t, c in issued if isinstance(c, MotorsCommand)]
+    quiet = [t for t, c in direct if not any(c.throttles)]
+    motors = [(t, c) for t, c in direct if any(c.throttles)]
+    assert len(motors) == 24 and len(quiet) == 24
+    # Every pulse starts from all motors off, SELFTEST_QUIET_S after they stopped.
+    assert [t for t, _ in motors] == pytest.approx([t + SELFTEST_QUIET_S for t in quiet], abs=0.06)
     for k, (_, cmd) in enumerate(motors):
         (on,) = [i for i, v in enumerate(cmd.throttles) if v != 0.0]
         assert on == k // 2
@@ -263,3 +276,61 @@ def test_the_pulse_throttle_respects_a_lower_cap() -> None:
     h.execute(HoldCommand(), 0.0, still(), snap(0.0))
     h.execute(CALIBRATE, 0.1, still(), snap(0.1))
     assert isinstance(h.mission, MotorSelfTest) and h.mission.throttle == 0.5
+
+
+# -- the daemon's loading -----------------------------------------------------------------------
+class _Motors:
+    def __init__(self) -> None:
+        self.fix: tuple[int, ...] | None = None
+
+    async def set_polarity_fix(self, fix: tuple[int, ...]) -> None:
+        self.fix = fix
+
+
+def _daemon(tmp_path: Path, text: str | None) -> tuple[Daemon, list[tuple[str, str, str]]]:
+    path = tmp_path / "motors.json"
+    if text is not None:
+        path.write_text(text)
+    cfg = load_config(SHIPPED_CONFIG)
+    cfg = dataclasses.replace(
+        cfg,
+        motors=dataclasses.replace(cfg.motors, calibration_file=str(path)),
+        control=dataclasses.replace(cfg.control, allocation="ft"),
+    )
+    daemon = Daemon.__new__(Daemon)  # only what loading the calibration touches
+    logged: list[tuple[str, str, str]] = []
+    daemon.cfg, daemon.motor_cal, daemon.motors = cfg, MotorCal(), _Motors()  # type: ignore[assignment]
+    daemon.pilot = Pilot(pilot_params(cfg))
+    daemon._event = lambda kind, msg, level="info", **_: logged.append((kind, msg, level))  # type: ignore[method-assign]
+    return daemon, logged
+
+
+def test_the_daemon_loads_the_calibration_into_the_driver_and_the_allocator(
+    tmp_path: Path,
+) -> None:
+    cal = MotorCal(polarity=(1, 1, -1) + (1,) * 9, gains=(1.0,) * 10 + (0.6, 1.0))
+    daemon, logged = _daemon(tmp_path, cal.to_json())
+    asyncio.run(daemon._load_motor_cal())
+    assert daemon.motor_cal == cal and daemon.motors.fix == cal.polarity  # type: ignore[attr-defined]
+    ft = daemon.pilot.params.ft
+    assert ft is not None
+    nominal = pilot_params(daemon.cfg).ft
+    assert nominal is not None
+    assert ft.thrust_cols[:, 10] == pytest.approx(0.6 * nominal.thrust_cols[:, 10])
+    ((kind, msg, level),) = logged
+    assert kind == "selftest" and level == "info" and "reversed M3" in msg and "0.60" in msg
+
+
+def test_the_daemon_logs_a_broken_calibration_then_ignores_it(tmp_path: Path) -> None:
+    daemon, logged = _daemon(tmp_path, '{"polarity": [1, 1]')
+    asyncio.run(daemon._load_motor_cal())
+    assert daemon.motor_cal == MotorCal() and daemon.motors.fix is None  # type: ignore[attr-defined]
+    ((kind, msg, level),) = logged
+    assert kind == "selftest" and level == "warning" and "not a calibration" in msg
+    assert "using the config's wiring and model" in msg
+
+
+def test_the_daemon_without_a_calibration_file_logs_nothing(tmp_path: Path) -> None:
+    daemon, logged = _daemon(tmp_path, None)
+    asyncio.run(daemon._load_motor_cal())
+    assert logged == [] and daemon.motor_cal == MotorCal()

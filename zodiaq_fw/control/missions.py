@@ -64,6 +64,10 @@ SELFTEST_SETTLE_MAX_S = 30.0  # and until still, but no longer than this (then p
 STILL_RATE_RADPS = 0.0035  # still: yaw rate under 0.2 deg/s,
 STILL_VZ_MPS = 0.002  # vertical speed under 2 mm/s,
 STILL_HEADING_DEG = 2.0  # and back within 2 deg of the heading held at the start,
+# then every motor off (DIRECT, all zero) this long before the pulse: the motors the loops were
+# using spin down (their lag is 0.3 s), so the pulse starts from rest and the last second of
+# this is the pulse's baseline.
+SELFTEST_QUIET_S = 1.5
 
 
 @dataclass
@@ -158,7 +162,8 @@ class MotorSelfTest(Mission):
     """Each motor alone, each way, open loop (DIRECT), between holds; then analyse the response.
 
     The depth and heading loops are off during a pulse (DIRECT) so that the response is the
-    motor's alone; after it the robot goes back to the depth and heading held at the start.
+    motor's alone; after it the robot goes back to the depth and heading held at the start and,
+    once still, all motors stop for SELFTEST_QUIET_S before the next pulse.
     `result` holds the report (control/motor_selftest.py) or why there is none once done.
     """
 
@@ -173,6 +178,7 @@ class MotorSelfTest(Mission):
     _pulse: Pulse | None = None
     _pulse_start_s: float = 0.0
     _moved_s: float = 0.0  # the last tick the robot was not still
+    _quiet_since_s: float | None = None  # all motors off before a pulse since then
     _recent: deque[tuple[float, Sample]] = field(default_factory=deque)
 
     def step(self, now_s: float, est: Estimate, max_depth_m: float) -> list[Command]:
@@ -194,16 +200,19 @@ class MotorSelfTest(Mission):
         self._recent.append((now_s, sample))
         while self._recent and self._recent[0][0] < now_s - BASE_WINDOW_S:
             self._recent.popleft()
-        if now_s < self._next_s:
-            self._moved_s = now_s
+        if self._quiet_since_s is None:
+            if now_s < self._next_s or not self._still(est):
+                self._moved_s = now_s
+            if now_s - self._moved_s < BASE_WINDOW_S and now_s < self._latest_s:
+                return []
+            if len(self.pulses) == 2 * N_MOTORS:
+                assert self.model is not None
+                return self._end(analyse(self.pulses, self.model))
+            self._quiet_since_s = now_s
+            return [MotorsCommand.of({})]
+        if now_s - self._quiet_since_s < SELFTEST_QUIET_S:
             return []
-        if not self._still(est):
-            self._moved_s = now_s
-        if now_s - self._moved_s < BASE_WINDOW_S and now_s < self._latest_s:
-            return []
-        if len(self.pulses) == 2 * N_MOTORS:
-            assert self.model is not None
-            return self._end(analyse(self.pulses, self.model))
+        self._quiet_since_s = None
         motor, backward = divmod(len(self.pulses), 2)
         throttle = -self.throttle if backward else self.throttle
         self._pulse = Pulse(motor + 1, throttle, SELFTEST_PULSE_S)

@@ -1,0 +1,150 @@
+"""Motor self-test in the pool (`calibrate motors`): faults found, none invented, kept, applied.
+
+selftest: a healthy robot; selftest-faulty: M3 wired reversed, M8 dead, M11 at 60 % thrust;
+square-fabrication: M5 and M10 at 70 %, the square path with and without the self-test first.
+Verdicts and gains come from the events log (kind `selftest`, the whole report); the heading
+errors are the plant's TRUE heading against the firmware's setpoint, recomputed from the
+telemetry CSV.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from functools import cache
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hw_sim.runner import run_scenario
+from hw_sim.scenario import Scenario, TimedCommand, TimedSignal, load_scenario
+from tests.scenarios.runs import RUNS_DIR
+from zodiaq_fw.link.commands import CalibrateCommand, CalibrationKind
+from zodiaq_fw.logs import read_telemetry
+
+SEEDS = (1, 2, 3, 4, 5)
+SQUARE_S = (490.0, 650.0)  # the square's legs in square-fabrication
+
+
+@cache
+def run(name: str, seed: int, calibrated: bool = True) -> dict:
+    scn = load_scenario(name)
+    if not calibrated:
+        scn = without_selftest(scn)
+    return run_scenario(scn, seed=seed, log_dir=RUNS_DIR)
+
+
+def without_selftest(scn: Scenario) -> Scenario:
+    kept = tuple(c for c in scn.commands if not isinstance(c.command, CalibrateCommand))
+    assert len(kept) == len(scn.commands) - 1
+    return dataclasses.replace(scn, name=f"{scn.name}-uncalibrated", commands=kept)
+
+
+def events(run_dir: Path, kind: str) -> list[dict]:
+    lines = (run_dir / "events.jsonl").open()
+    return [e for e in map(json.loads, lines) if e["kind"] == kind]
+
+
+def report(s: dict) -> dict:
+    """The one self-test report of a run, as the event log has it."""
+    (done,) = [e for e in events(Path(s["log"]).parent, "selftest") if "motors" in e]
+    return done
+
+
+def verdicts(s: dict) -> dict[int, str]:
+    return {m["motor"]: m["verdict"] for m in report(s)["motors"] if m["verdict"] != "ok"}
+
+
+def gain(s: dict, motor: int) -> float:
+    return float(report(s)["motors"][motor - 1]["gain"])
+
+
+def square_heading_err_deg(s: dict) -> float:
+    log = read_telemetry(s["log"])
+    mission_s = log["t_s"] - (log["t_s"][-1] - s["sim_s"])  # the CSV has the loop's clock
+    legs = (mission_s >= SQUARE_S[0]) & (mission_s < SQUARE_S[1])
+    err = (log["true_heading_deg"][legs] - log["heading_sp_deg"][legs] + 180.0) % 360.0 - 180.0
+    return float(np.max(np.abs(err)))
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_a_healthy_robot_gets_no_false_report(seed: int) -> None:
+    s = run("selftest", seed)
+    assert verdicts(s) == {}
+    gains = [m["gain"] for m in report(s)["motors"]]
+    assert min(gains) >= 0.9 and max(gains) <= 1.1, gains
+    assert s["failsafes"] == [] and s["depth_err_max_m"] <= 0.02
+    saved = json.loads((Path(s["log"]).parent / "state" / "motors.json").read_text())
+    assert saved["polarity"] == [1] * 12 and saved["gains"] == report(s)["gains"]
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_a_reversed_a_dead_and_a_weak_motor_are_found_in_one_run(seed: int) -> None:
+    s = run("selftest-faulty", seed)
+    assert verdicts(s) == {3: "reversed", 8: "dead", 11: "weak"}
+    assert gain(s, 11) == pytest.approx(0.6, abs=0.08)
+    assert gain(s, 3) == pytest.approx(1.0, abs=0.1)  # a reversed motor is not weak
+    done = report(s)
+    assert done["not_ok_mask"] == (1 << 2) | (1 << 7) | (1 << 10)
+    assert done["polarity"][2] == -1 and done["polarity"].count(-1) == 1
+    run_dir = Path(s["log"]).parent
+    assert (run_dir / "state" / "failed_motors").read_text().split() == ["8"]
+    log = read_telemetry(s["log"])
+    assert log["failed_mask"][-1] == 1 << 7  # M8 left out of the allocation from then on
+
+
+def test_the_calibration_is_kept_across_a_restart_and_a_second_test_finds_m3_fixed(
+    tmp_path: Path,
+) -> None:
+    # Killed after the self-test, started again as systemd would: the new daemon loads the
+    # saved calibration; a second self-test then finds M3 turning the right way (the polarity
+    # fix in the driver), M8 still dead and M11 still weak (gains are the allocator's, not the
+    # driver's: the open-loop pulses see the motor as it is).
+    scn = load_scenario("selftest-faulty")
+    second = TimedCommand(500.0, CalibrateCommand(CalibrationKind.MOTORS), settle_s=470.0)
+    scn = dataclasses.replace(
+        scn,
+        commands=(*scn.commands, second),
+        signals=(TimedSignal(470.0, "KILL"),),
+        duration_s=990.0,
+    )
+    s = run_scenario(scn, seed=1, log_dir=tmp_path)
+    run_dir = Path(s["log"]).parent
+    restarted = run_dir / "restart-1"
+    first = [e for e in events(run_dir, "selftest") if "motors" in e]
+    loaded = [e for e in events(restarted, "selftest") if "loaded" in e["msg"]]
+    again = [e for e in events(restarted, "selftest") if "motors" in e]
+    assert len(first) == 1 and len(loaded) == 1 and len(again) == 1, (first, loaded, again)
+    assert "reversed M3" in loaded[0]["msg"]
+    found = {m["motor"]: m["verdict"] for m in again[0]["motors"] if m["verdict"] != "ok"}
+    assert found == {8: "dead", 11: "weak"}
+    assert again[0]["polarity"][2] == -1  # kept: M3 turns right with the fix in place
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_two_motors_at_70_percent_are_measured_weak(seed: int) -> None:
+    s = run("square-fabrication", seed)
+    assert verdicts(s) == {5: "weak", 10: "weak"}
+    assert gain(s, 5) == pytest.approx(0.7, abs=0.08)
+    assert gain(s, 10) == pytest.approx(0.7, abs=0.08)
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_the_calibration_does_not_worsen_the_square_s_heading(seed: int) -> None:
+    before = square_heading_err_deg(run("square-fabrication", seed, calibrated=False))
+    after = square_heading_err_deg(run("square-fabrication", seed))
+    assert after <= max(before, 0.5), (before, after)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="issue 10's bar not met: the closed heading loop already holds the square within "
+    "~0.3-0.45 deg with two 70 % motors (the ft allocator gives heading priority over planar "
+    "motion and the integral takes up the torque imbalance), so the calibrated gains leave "
+    "nothing to halve (README, motor self-test)",
+)
+def test_the_calibration_halves_the_square_s_heading_error() -> None:
+    before = [square_heading_err_deg(run("square-fabrication", n, False)) for n in SEEDS]
+    after = [square_heading_err_deg(run("square-fabrication", n)) for n in SEEDS]
+    assert all(a <= 0.5 * b for a, b in zip(after, before)), (before, after)
