@@ -3,11 +3,11 @@
 # Bar: exactly those three found (reversed, dead, weak with a gain near 0.6), M8 declared failed
 # (tests/scenarios/test_selftest.py).
 name: selftest-faulty
-duration_s: 480
+duration_s: 600
 seed: 1
 start: {depth_m: 1.0, heading_deg: 0}
 plant: {motor_reversed: [3], failed_motors: [8], motor_gain: {11: 0.6}}
 commands:
   - {at_s: 0, cmd: hold}
-  - {at_s: 5, cmd: calibrate, what: motors, settle_s: 470}
+  - {at_s: 5, cmd: calibrate, what: motors, settle_s: 590}
 score_from_s: 5

@@ -24,7 +24,7 @@ from zodiaq_fw.link.commands import CalibrateCommand, CalibrationKind
 from zodiaq_fw.logs import read_telemetry
 
 SEEDS = (1, 2, 3, 4, 5)
-SQUARE_S = (490.0, 650.0)  # the square's legs in square-fabrication
+SQUARE_S = (610.0, 770.0)  # the square's legs in square-fabrication
 
 
 @cache
@@ -102,12 +102,12 @@ def test_the_calibration_is_kept_across_a_restart_and_a_second_test_finds_m3_fix
     # fix in the driver), M8 still dead and M11 still weak (gains are the allocator's, not the
     # driver's: the open-loop pulses see the motor as it is).
     scn = load_scenario("selftest-faulty")
-    second = TimedCommand(500.0, CalibrateCommand(CalibrationKind.MOTORS), settle_s=470.0)
+    second = TimedCommand(620.0, CalibrateCommand(CalibrationKind.MOTORS), settle_s=590.0)
     scn = dataclasses.replace(
         scn,
         commands=(*scn.commands, second),
-        signals=(TimedSignal(470.0, "KILL"),),
-        duration_s=990.0,
+        signals=(TimedSignal(590.0, "KILL"),),
+        duration_s=1230.0,
     )
     s = run_scenario(scn, seed=1, log_dir=tmp_path)
     run_dir = Path(s["log"]).parent
@@ -125,6 +125,7 @@ def test_the_calibration_is_kept_across_a_restart_and_a_second_test_finds_m3_fix
 @pytest.mark.parametrize("seed", SEEDS)
 def test_two_motors_at_70_percent_are_measured_weak(seed: int) -> None:
     s = run("square-fabrication", seed)
+    assert report(s)["t_s"] < SQUARE_S[0] - 20.0  # done, and the robot facing north again
     assert verdicts(s) == {5: "weak", 10: "weak"}
     assert gain(s, 5) == pytest.approx(0.7, abs=0.08)
     assert gain(s, 10) == pytest.approx(0.7, abs=0.08)

@@ -21,6 +21,7 @@ from zodiaq_fw.control.missions import (
     SELFTEST_THROTTLE,
     MotorSelfTest,
 )
+from zodiaq_fw.control.modes import Mode
 from zodiaq_fw.control.motor_selftest import (
     END_WINDOW_S,
     Model,
@@ -31,7 +32,7 @@ from zodiaq_fw.control.motor_selftest import (
     analyse,
 )
 from zodiaq_fw.control.pilot import Pilot
-from zodiaq_fw.control.safety import Snapshot
+from zodiaq_fw.control.safety import Action, FailsafeKind, Snapshot
 from zodiaq_fw.daemon import Daemon, pilot_params
 from zodiaq_fw.geometry import face_normals_rule
 from zodiaq_fw.hal import read_motor_cal, save_motor_cal
@@ -334,3 +335,17 @@ def test_the_daemon_without_a_calibration_file_logs_nothing(tmp_path: Path) -> N
     daemon, logged = _daemon(tmp_path, None)
     asyncio.run(daemon._load_motor_cal())
     assert logged == [] and daemon.motor_cal == MotorCal()
+
+
+@pytest.mark.parametrize("action", [Action.NO_HEADING, Action.ASCEND])
+def test_a_failsafe_that_keeps_the_mode_still_ends_a_pulse(action: Action) -> None:
+    h = Helm(LIMITS, SafetyConfig(), zero_depth=lambda: True, selftest_model=MODEL)
+    h.execute(HoldCommand(), 0.0, still(), snap(0.0))
+    h.execute(CALIBRATE, 0.1, still(), snap(0.1))
+    t = 0.1
+    while h.modes.mode is not Mode.DIRECT or not any(h.modes.direct):
+        h.step(t, still(), snap(t))
+        t += TICK_S
+    h.fire(FailsafeKind.LEAK, action, "a test", t)
+    sp = h.step(t, still(), snap(t))
+    assert h.mission is None and sp.mode is Mode.HOLD and h.take_selftest() is None

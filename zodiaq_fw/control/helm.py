@@ -179,6 +179,10 @@ class Helm:
         self._pending = []
         action = self.safety.action
         if self.firings and self.mission is not None:
+            if isinstance(self.mission, MotorSelfTest) and self.modes.mode is Mode.DIRECT:
+                # Its pulse would run on for max_direct_s under a failsafe that keeps the mode
+                # (NO_HEADING, ASCEND): hold instead (the stronger actions follow below).
+                self._motion(HoldCommand() if est and est.depth_ok else StopCommand(), now_s, est)
             self.mission = None
             self.notes.append("mission aborted by a failsafe")
         heading_ok = est is not None and est.heading_ok

@@ -54,9 +54,9 @@ CAL_SLACK_S = 60.0  # the turn may lag its setpoint this long before the calibra
 TURN_DONE_MARGIN_DEG = 5.0  # the turn counts as done this close to CAL_TURN_DEG
 CAL_MIN_DEPTH_M = 0.3  # deep enough that the surface's waves and the air do not move it
 # Motor self-test: each motor alone for SELFTEST_PULSE_S, each way, then HOLD until the robot is
-# still again (24 pulses: about 6 min). At 0.7 of omega_max a side motor turns the robot by about
-# 1.5 deg/s in 4 s and moves it 8 mm vertically: clear of the gyro's and the depth sensor's
-# noise, small enough that the robot stays where it is tested.
+# still again (24 pulses: 7-8 min in the simulated pool). At 0.7 of omega_max a side motor turns
+# the robot by about 1.3 deg/s in 4 s and moves it 8 mm vertically: clear of the gyro's and the
+# depth sensor's noise, small enough that the robot stays where it is tested.
 SELFTEST_THROTTLE = 0.7
 SELFTEST_PULSE_S = 4.0
 SELFTEST_SETTLE_S = 5.0  # HOLD at least this long after a pulse,
