@@ -261,16 +261,20 @@ def read_motor_cal(path: Path) -> MotorCal | None:
     return _read_kept(path, MotorCal.from_json)
 
 
+def _keep(path: Path, text: str) -> None:
+    """Replace `path` whole with text: a crash leaves the old content or the new."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    replace_durably(path, text.encode())
+
+
 def save_motor_cal(path: Path, cal: MotorCal) -> None:
     """Keep the motor calibration (replaced whole: a crash leaves the old one or the new)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    replace_durably(path, cal.to_json().encode())
+    _keep(path, cal.to_json())
 
 
 def save_compass(path: Path, cal: CompassCal) -> None:
     """Keep the compass calibration (replaced whole: a crash leaves the old one or the new)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    replace_durably(path, cal.to_json().encode())
+    _keep(path, cal.to_json())
 
 
 def _collect_and_start(read_adc: Callable[[], int], start: Callable[[], None]) -> int:

@@ -94,32 +94,35 @@ def test_a_reversed_a_dead_and_a_weak_motor_are_found_in_one_run(seed: int) -> N
     assert log["failed_mask"][-1] == 1 << 7  # M8 left out of the allocation from then on
 
 
-def test_the_calibration_is_kept_across_a_restart_and_a_second_test_finds_m3_fixed(
-    tmp_path: Path,
-) -> None:
+def test_the_calibration_is_kept_across_a_restart(tmp_path: Path) -> None:
     # Killed after the self-test, started again as systemd would: the new daemon loads the
-    # saved calibration; a second self-test then finds M3 turning the right way (the polarity
-    # fix in the driver), M8 still dead and M11 still weak (gains are the allocator's, not the
-    # driver's: the open-loop pulses see the motor as it is).
+    # saved calibration (and, having died in a dive, surfaces).
     scn = load_scenario("selftest-faulty")
-    second = TimedCommand(620.0, CalibrateCommand(CalibrationKind.MOTORS), settle_s=590.0)
-    scn = dataclasses.replace(
-        scn,
-        commands=(*scn.commands, second),
-        signals=(TimedSignal(590.0, "KILL"),),
-        duration_s=1230.0,
-    )
+    scn = dataclasses.replace(scn, signals=(TimedSignal(590.0, "KILL"),), duration_s=610.0)
     s = run_scenario(scn, seed=1, log_dir=tmp_path)
     run_dir = Path(s["log"]).parent
-    restarted = run_dir / "restart-1"
-    first = [e for e in events(run_dir, "selftest") if "motors" in e]
-    loaded = [e for e in events(restarted, "selftest") if "loaded" in e["msg"]]
-    again = [e for e in events(restarted, "selftest") if "motors" in e]
-    assert len(first) == 1 and len(loaded) == 1 and len(again) == 1, (first, loaded, again)
-    assert "reversed M3" in loaded[0]["msg"]
-    found = {m["motor"]: m["verdict"] for m in again[0]["motors"] if m["verdict"] != "ok"}
+    (first,) = [e for e in events(run_dir, "selftest") if "motors" in e]
+    (loaded,) = events(run_dir / "restart-1", "selftest")
+    assert loaded["msg"].startswith("motor calibration loaded"), loaded
+    assert "reversed M3;" in loaded["msg"] and f"{first['gains'][10]:.2f}" in loaded["msg"]
+    saved = json.loads((run_dir / "state" / "motors.json").read_text())
+    assert saved == {"polarity": first["polarity"], "gains": first["gains"]}
+
+
+def test_a_second_self_test_finds_m3_fixed_in_the_driver() -> None:
+    # The polarity fix is in the driver: a second self-test sees M3 turn the right way; M8 is
+    # still dead and M11 still weak (gains are the allocator's; the open-loop pulses see the
+    # motor as it is).
+    scn = load_scenario("selftest-faulty")
+    second = TimedCommand(600.0, CalibrateCommand(CalibrationKind.MOTORS), settle_s=590.0)
+    scn = dataclasses.replace(
+        scn, name="selftest-faulty-twice", commands=(*scn.commands, second), duration_s=1200.0
+    )
+    s = run_scenario(scn, seed=1, log_dir=RUNS_DIR)
+    first, again = [e for e in events(Path(s["log"]).parent, "selftest") if "motors" in e]
+    found = {m["motor"]: m["verdict"] for m in again["motors"] if m["verdict"] != "ok"}
     assert found == {8: "dead", 11: "weak"}
-    assert again[0]["polarity"][2] == -1  # kept: M3 turns right with the fix in place
+    assert first["polarity"][2] == again["polarity"][2] == -1  # kept: M3 turns right with it
 
 
 @pytest.mark.parametrize("seed", SEEDS)
