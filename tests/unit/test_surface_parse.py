@@ -82,6 +82,7 @@ GOOD = [
     ("camera still", CameraCommand(CameraAction.STILL)),
     ("calibrate compass", CalibrateCommand(CalibrationKind.COMPASS)),
     ("CALIBRATE Compass", CalibrateCommand(CalibrationKind.COMPASS)),
+    ("calibrate motors", CalibrateCommand(CalibrationKind.MOTORS)),
     ("motor 5 failed", MotorStateCommand(5, MotorStateKind.FAILED)),
     ("motor-state 12 ok", MotorStateCommand(12, MotorStateKind.OK)),
     ("MOTOR_STATE 1 Failed", MotorStateCommand(1, MotorStateKind.FAILED)),
