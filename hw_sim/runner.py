@@ -59,7 +59,7 @@ class SimRunError(RuntimeError):
 
 def sim_config(cfg: Config, state_dir: Path, media_dir: Path | None = None) -> Config:
     """The robot's config with this run's files: link key and sequences, the saved depth zero,
-    the compass calibration, and (given media_dir) the camera's footage."""
+    the compass and motor calibrations, and (given media_dir) the camera's footage."""
     depth = dataclasses.replace(cfg.sensors.depth, zero_file=str(state_dir / "surface_pressure"))
     imu = dataclasses.replace(cfg.sensors.imu, compass_file=str(state_dir / "compass.json"))
     link = dataclasses.replace(
@@ -70,11 +70,13 @@ def sim_config(cfg: Config, state_dir: Path, media_dir: Path | None = None) -> C
     camera = cfg.camera
     if media_dir is not None:
         camera = dataclasses.replace(camera, media_dir=str(media_dir))
+    motors = dataclasses.replace(cfg.motors, calibration_file=str(state_dir / "motors.json"))
     return dataclasses.replace(
         cfg,
         sensors=dataclasses.replace(cfg.sensors, depth=depth, imu=imu),
         link=link,
         camera=camera,
+        motors=motors,
     )
 
 
@@ -91,11 +93,11 @@ def make_state_files(state_dir: Path, seed: int) -> bytes:
     """This run's robot state as after preparing a dive; returns the pre-shared key.
 
     A fresh key (mode 0600, deterministic for the seed), no sequence numbers used yet, no depth
-    zero (the daemon takes its own on deck: _zero_on_deck), no compass calibration (each run's
-    robot is its own), no dive in progress.
+    zero (the daemon takes its own on deck: _zero_on_deck), no compass or motor calibration
+    (each run's robot is its own), no dive in progress.
     """
     state_dir.mkdir(parents=True, exist_ok=True)
-    stale_files = ("surface_pressure", "compass.json")
+    stale_files = ("surface_pressure", "compass.json", "motors.json")
     for stale in (*state_dir.glob("*.seq"), *(state_dir / name for name in stale_files)):
         stale.unlink(missing_ok=True)
     (state_dir / DIVE_MARKER).unlink(missing_ok=True)
