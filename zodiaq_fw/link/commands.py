@@ -261,7 +261,7 @@ CAMERA_ACTION = Choice("action", CameraAction, "record: start recording, stop, s
 CALIBRATION = Choice(
     "what",
     CalibrationKind,
-    "compass: one slow turn in HOLD, at depth; motors: the motor self-test (7-9 min in HOLD, at depth)",
+    "compass: one slow turn in HOLD, at depth; motors: the motor self-test (7-9 min, at depth)",
 )
 MOTOR = Field("motor", "", 1, "B", 0, N_MOTORS, f"motor number 1..{N_MOTORS}")
 MOTOR_STATE = Choice("state", MotorStateKind, "failed: left out of the allocation; ok: used again")
