@@ -10,6 +10,10 @@ robot:                          # model.md 1 and 6
   added_mass_kg: 4.35           # kg, translational added mass (isotropic)
   inertia_zz_kgm2: 0.17         # kg m^2, yaw inertia about the CM
   cm_offset_m: [0.0, 0.0, -0.035]  # m, CM in the body frame (paper's d_CG = 3.5 cm below the GC)
+  heave_drag_lin_nspm: 0.2      # N s/m, translational drag F = -(lin + quad |v|) v (model.md 6)
+  heave_drag_quad_nspm2: 50.47  # N s^2/m^2
+  yaw_drag_lin_nmspr: 0.002     # N m s/rad, rotational drag tau = -(lin + quad |w|) w
+  yaw_drag_quad_nms2pr2: 0.2496 # N m s^2/rad^2
 
 fluid:
   density_kgm3: 997.0           # kg/m^3, fresh water at 25 C (sea water 1029; hardware.md 3)
@@ -69,9 +73,13 @@ control:                        # model.md 5: depth and heading closed loop, pla
   rate_hz: 20.0                 # Hz, control tick
   sensor_timeout_s: 1.0         # s, older samples are stale; more than every sensor and tick period
   allocation: pairs             # pairs: the paper's law; ft: each motor's speed and spin, failed left out
+  # Speed and acceleration limits of depth and heading moves are derived from the allocator's
+  # heave and yaw limits for the failed set (control/controllers.py authority_limits): this share
+  # of them, against the drag and inertia above. The v/a/r/alpha keys below only cap them.
+  authority_margin: 0.8
   depth:                        # speed-limited cascade with integral action
-    v_max_mps: 0.035            # m/s (full-cap speed is about 0.04 m/s; model.md 6)
-    a_max_mps2: 0.003           # m/s^2
+    v_max_mps: 0.06             # m/s, cap (derived: 0.0388 ft, 0.0341 pairs, all motors)
+    a_max_mps2: 0.01            # m/s^2, cap (derived: 0.0055 ft, 0.0043 pairs)
     kp_per_s: 0.4               # 1/s, depth error -> speed
     kv_per_s: 1.0               # 1/s, speed error -> acceleration
     ki_per_s: 0.05              # 1/s, integral gain (neutral buoyancy is never exact)
@@ -79,8 +87,8 @@ control:                        # model.md 5: depth and heading closed loop, pla
     accel_noise_mps2: 0.001     # m/s^2, estimator: heave acceleration the model does not explain
     bias_walk_mps2: 0.001       # m/s^2 per sqrt(s), estimator: drift of that unexplained part
   heading:
-    r_max_radps: 0.12           # rad/s (full-cap yaw is about 0.157 rad/s; model.md 6)
-    alpha_max_radps2: 0.02      # rad/s^2
+    r_max_radps: 0.4            # rad/s, cap (derived: 0.266 ft, 0.140 pairs, all motors)
+    alpha_max_radps2: 0.2       # rad/s^2, cap (derived: 0.107 ft, 0.030 pairs)
     kp_per_s: 0.6               # 1/s, heading error -> yaw rate
     kr_per_s: 2.0               # 1/s, yaw rate error -> yaw acceleration
     ki_per_s: 0.05              # 1/s, integral gain

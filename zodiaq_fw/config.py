@@ -98,6 +98,22 @@ class RobotConfig:
             doc="centre of mass from the geometric centre, body frame", unit="m", gt=-0.2, lt=0.2
         ),
     )
+    heave_drag_lin_nspm: float = field(
+        default=0.2,
+        metadata=_meta(doc="linear translational drag", unit="N s/m", min=0.0, max=100.0),
+    )
+    heave_drag_quad_nspm2: float = field(
+        default=50.47,
+        metadata=_meta(doc="quadratic translational drag", unit="N s^2/m^2", gt=0.0, max=1000.0),
+    )
+    yaw_drag_lin_nmspr: float = field(
+        default=0.002,
+        metadata=_meta(doc="linear rotational drag", unit="N m s/rad", min=0.0, max=10.0),
+    )
+    yaw_drag_quad_nms2pr2: float = field(
+        default=0.2496,
+        metadata=_meta(doc="quadratic rotational drag", unit="N m s^2/rad^2", gt=0.0, max=100.0),
+    )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -322,12 +338,22 @@ class DepthControlConfig:
     """Speed-limited depth cascade with integral action (model.md section 5)."""
 
     v_max_mps: float = field(
-        default=0.035,
-        metadata=_meta(doc="largest commanded heave speed", unit="m/s", gt=0.0, max=1.0),
+        default=0.06,
+        metadata=_meta(
+            doc="cap on the heave speed derived from the motors' limits",
+            unit="m/s",
+            gt=0.0,
+            max=1.0,
+        ),
     )
     a_max_mps2: float = field(
-        default=0.003,
-        metadata=_meta(doc="largest commanded heave acceleration", unit="m/s^2", gt=0.0, max=1.0),
+        default=0.01,
+        metadata=_meta(
+            doc="cap on the heave acceleration derived from the motors' limits",
+            unit="m/s^2",
+            gt=0.0,
+            max=1.0,
+        ),
     )
     kp_per_s: float = field(
         default=0.4, metadata=_meta(doc="depth error -> speed gain", unit="1/s", gt=0.0, max=100.0)
@@ -368,12 +394,19 @@ class HeadingControlConfig:
     """Speed-limited heading cascade with integral action (model.md section 5)."""
 
     r_max_radps: float = field(
-        default=0.12,
-        metadata=_meta(doc="largest commanded yaw rate", unit="rad/s", gt=0.0, max=2.0),
+        default=0.4,
+        metadata=_meta(
+            doc="cap on the yaw rate derived from the motors' limits", unit="rad/s", gt=0.0, max=2.0
+        ),
     )
     alpha_max_radps2: float = field(
-        default=0.02,
-        metadata=_meta(doc="largest commanded yaw acceleration", unit="rad/s^2", gt=0.0, max=2.0),
+        default=0.2,
+        metadata=_meta(
+            doc="cap on the yaw acceleration derived from the motors' limits",
+            unit="rad/s^2",
+            gt=0.0,
+            max=2.0,
+        ),
     )
     kp_per_s: float = field(
         default=0.6, metadata=_meta(doc="heading error -> rate gain", unit="1/s", gt=0.0, max=100.0)
@@ -415,6 +448,15 @@ class ControlConfig:
             unit="s",
             min=0.1,
             max=10.0,
+        ),
+    )
+    authority_margin: float = field(
+        default=0.8,
+        metadata=_meta(
+            doc="share of the allocator's heave and yaw limits a depth or heading move may use "
+            "(the rest: disturbances, integral, other layers)",
+            gt=0.0,
+            max=1.0,
         ),
     )
     allocation: Literal["ft", "pairs"] = field(

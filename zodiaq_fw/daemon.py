@@ -154,6 +154,9 @@ def pilot_params(cfg: Config) -> PilotParams:
         ),
         blind_throttle=cfg.safety.blind_ascent_throttle,
         ft=ft,
+        heave_drag=(cfg.robot.heave_drag_lin_nspm, cfg.robot.heave_drag_quad_nspm2),
+        yaw_drag=(cfg.robot.yaw_drag_lin_nmspr, cfg.robot.yaw_drag_quad_nms2pr2),
+        authority_margin=cfg.control.authority_margin,
     )
 
 

@@ -97,3 +97,12 @@ def pair_inputs_to_speeds(
         motor = 2 * k if value >= 0.0 else 2 * k + 1
         speeds[motor] = _SPIN_SIGNS[k] * magnitude
     return np.array(speeds)
+
+
+def pair_axis_limits(model: PairMixingModel, limit_radps: float) -> tuple[float, float, float]:
+    """The largest heave force up and down (N, body z) and yaw torque (N m) the pair law gives
+    alone on its axis: the demand is scaled until the first pair input reaches the cap (model.md
+    4: 0.0818 N, 0.00647 N m). The law is symmetric, so up and down are equal."""
+    pinv = model.ck2_pinv
+    fz = limit_radps / float(np.abs(pinv[:, 3]).max())
+    return fz, fz, limit_radps / float(np.abs(pinv[:, 0]).max())

@@ -172,6 +172,10 @@ class SpinParams:
     persist_ticks: int = 3  # for this many ticks in a row.
     hold_ticks: int = 10  # After a reversal, ticks before the motor may be tried again;
     retry_ticks: int = 10  # after a trial that lost, likewise.
+    # Reversals are tried only while the granted wrench reaches at least 1 / reach_below of the
+    # way to the facets along itself (or a layer is cut): a small demand, e.g. holding against
+    # sensor noise, keeps the spins it has instead of chasing a direction that noise sets.
+    reach_below: float = 2.0
 
 
 _DEFAULT_PARAMS = SpinParams()
@@ -526,7 +530,7 @@ def allocate_ft(
     cache: _Zonotope | None = z
     old_streak = state.streak
     streak = [n + 1 if n < 0 else 0 for n in old_streak]
-    if not rebuilt and top > 0.0:
+    if not rebuilt and top * p.reach_below >= 1.0:
         limits = z.turn_gain[q >= top * (1.0 - 1e-9)]  # mostly one facet: no reduction then
         gain = (limits[0] if limits.shape[0] == 1 else limits.min(0)).tolist()
         slow, margin = p.reverse_below * model.cap_radps, p.margin
@@ -656,3 +660,99 @@ def can_hold(
             if not bool(np.all(scales >= 1.0 - _SHARE_TOL)):
                 return False
     return True
+
+
+# [tau_z, Fx, Fy, Fz] axes axis_limits reaches along: heave up, heave down, yaw +, yaw -.
+_AXES = np.array(
+    [[0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0, -1.0], [1.0, 0.0, 0.0, 0.0], [-1.0, 0, 0, 0]]
+)
+
+
+def _reaches(model: FtModel, patterns: np.ndarray, bound: np.ndarray) -> np.ndarray:
+    """(P, 4): how far each spin pattern's zonotope reaches along _AXES (normalised units).
+
+    min over the triples' normals c (both signs) with c.e > 0 of h(c) / c.e; a triple holding a
+    failed motor gives a plane that is no facet, but h(c) still bounds c.w, so it does no harm."""
+    tri = model.triples
+    raw = model.normals0[None] + np.einsum("ptk,tkj->ptj", patterns[:, tri], model.normals_spin)
+    yaw = np.zeros((patterns.shape[0], 4, N_MOTORS))
+    yaw[:, 0, :] = patterns * model.spin_yaw
+    p = np.einsum("ptj,pji->pti", raw, model.thrust_cols[None] + yaw)
+    out = np.empty((patterns.shape[0], len(_AXES)))
+    for sign in (1.0, -1.0):
+        support = np.maximum(sign * p, 0.0) @ bound  # (P, T)
+        rise = sign * (raw @ _AXES.T)  # (P, T, 4)
+        ratio = np.where(
+            rise > 1e-12, support[..., None] / np.where(rise > 1e-12, rise, 1.0), np.inf
+        )
+        out = ratio.min(1) if sign > 0 else np.minimum(out, ratio.min(1))
+    return out
+
+
+_AXIS_LIMITS: dict[tuple[int, ...], tuple[float, float, float]] = {}
+
+
+def axis_limits(model: FtModel, failed_motors: Sequence[int] = ()) -> tuple[float, float, float]:
+    """The largest heave force up and down (N, body +z and -z) and yaw torque (N m, either sense)
+    the motors not failed give, the other three of [tau_z, Fx, Fy, Fz] held at zero, over the spin
+    choices (model.md 6: 0.1044 N and 0.0228 N m with all 12).
+
+    Per axis, from the pair law's spins (where the allocator starts), the best of the 12 single
+    reversals is taken while it reaches further: the allocator too reverses one motor at a time
+    when that wins, and with all 12 motors, M5 or a HAT gone this ends at the best of all 4096
+    patterns (tests/unit/test_authority.py). Reversing every motor mirrors the yaw, so either
+    sense of yaw is the larger found. Cached per failed set (some 10 ms to build; not per tick).
+    If the live columns span less than R^4 (no facets from triples), the answer is 0 on every axis.
+    """
+    key = tuple(sorted({int(m) for m in failed_motors}))
+    cached = _AXIS_LIMITS.get(key)
+    if cached is not None:
+        return cached
+    bound = _bound(key)
+    live = bound > 0.0
+    cols = np.hstack([model.columns(np.ones(N_MOTORS)), model.columns(-np.ones(N_MOTORS))])
+    reach = np.zeros(len(_AXES))
+    if np.linalg.matrix_rank(cols[:, np.tile(live, 2)]) == 4:
+        flips = 1.0 - 2.0 * np.eye(N_MOTORS)
+        for k in range(len(_AXES)):
+            spins = SpinState.initial().spins.astype(float)
+            reach[k] = _reaches(model, spins[None], bound)[0, k]
+            while True:
+                trial = _reaches(model, spins[None] * flips, bound)[:, k]
+                best = int(trial.argmax())
+                if trial[best] <= reach[k] * (1.0 + 1e-9):
+                    break
+                spins, reach[k] = spins * flips[best], float(trial[best])
+    fz = model.row_scale[3]
+    limits = (
+        float(reach[0] * fz),
+        float(reach[1] * fz),
+        float(reach[2:].max() * model.row_scale[0]),
+    )
+    if len(_AXIS_LIMITS) < 4096:
+        _AXIS_LIMITS[key] = limits
+    return limits
+
+
+def present_limits(model: FtModel, state: SpinState) -> tuple[float, float, float] | None:
+    """What the present spins give, as axis_limits counts (heave up, heave down, N; yaw, N m, the
+    smaller sense), from the facets the state keeps; None before the first allocation or on the
+    tick after a reversal (no facets kept yet). A reversal needs a slow motor, so while a move
+    holds the motors fast these are what the allocator can give, e.g. to brake with."""
+    z = state.cache
+    if z is None:
+        return None
+    # per_room rows are c_j / room: 1 / reach along +axis j is their largest, along -axis minus
+    # their smallest (no facet in that direction: unbounded, which a zonotope never is).
+    top, bottom = z.per_room.max(axis=1), z.per_room.min(axis=1)
+    fz, tz = model.row_scale[3], model.row_scale[0]
+    return (
+        float(fz / top[3]) if top[3] > 0.0 else 0.0,
+        float(fz / -bottom[3]) if bottom[3] < 0.0 else 0.0,
+        float(
+            tz
+            * min(
+                1.0 / top[0] if top[0] > 0.0 else 0.0, -1.0 / bottom[0] if bottom[0] < 0.0 else 0.0
+            )
+        ),
+    )

@@ -3,10 +3,15 @@
 The thrust of this robot is weak (0.08 N, 0.0065 N m at the cap), so a linear PD law saturates at
 millimetre errors. Instead the position error sets a rate setpoint that respects what the robot
 can do: at most rate_max, and no faster than it can still brake from, sqrt(2 accel_max |e|); close
-in it is linear, kp |e|. A rate loop turns the rate error into force. Integral action absorbs what
+in it is linear, kp |e|. A rate loop turns the rate error into force, plus
+the drag at the rate setpoint fed forward. Integral action absorbs what
 the model does not know (net buoyancy, thrust-curve mismatch, a current); it integrates only in the
 linear region near the setpoint and only while the allocator granted the whole demand, so it cannot
 wind up during a large step or a push.
+
+rate_max and accel_max need not be fixed numbers: authority_limits derives them from the largest
+force the allocator gives on the axis (pilot.py does, per failed set), so a move uses what the
+motors can give and brakes with what they can give.
 """
 
 from __future__ import annotations
@@ -26,6 +31,29 @@ class CascadeGains:
     accel_max: float
     inertia: float
     integral_limit: float
+    # Drag of the axis, F = drag_lin v + drag_quad v |v| (N s/m, N s^2/m^2 or per rad): fed
+    # forward at the rate setpoint, so the rate loop's proportional term need not hold it (it
+    # would lag the setpoint by drag / (inertia kv)). 0: none.
+    drag_lin: float = 0.0
+    drag_quad: float = 0.0
+
+
+def authority_limits(
+    force_max: float, inertia: float, drag_lin: float, drag_quad: float, margin: float
+) -> tuple[float, float]:
+    """(rate_max, accel_max) of an axis whose motors give at most force_max (N or N m), keeping
+    the fraction 1 - margin for disturbances, the integral and the other layers: the speed at
+    which drag (drag_lin v + drag_quad v^2) takes all of margin * force_max, and the acceleration
+    that force gives the inertia (incl. added mass) from rest. Braking with it is conservative:
+    the drag then helps. Both 0 if the axis has no authority."""
+    usable = max(0.0, margin * force_max)
+    if drag_quad > 0.0:
+        rate = (math.sqrt(drag_lin * drag_lin + 4.0 * drag_quad * usable) - drag_lin) / (
+            2.0 * drag_quad
+        )
+    else:
+        rate = usable / drag_lin if drag_lin > 0.0 else math.inf
+    return rate, usable / inertia
 
 
 @dataclass
@@ -56,7 +84,8 @@ class CascadeAxis:
             stiffness = g.inertia * g.kv_per_s * g.kp_per_s
             self.integral += g.ki_per_s * stiffness * error * dt_s
             self.integral = max(-g.integral_limit, min(g.integral_limit, self.integral))
-        return g.inertia * g.kv_per_s * (rate_sp - rate) + self.integral
+        drag = (g.drag_lin + g.drag_quad * abs(rate_sp)) * rate_sp
+        return g.inertia * g.kv_per_s * (rate_sp - rate) + drag + self.integral
 
     def reset(self) -> None:
         self.integral = 0.0

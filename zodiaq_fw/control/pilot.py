@@ -12,12 +12,24 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
-from zodiaq_fw.control.allocation import ThrustCurve, allocate, pair_inputs_to_speeds
-from zodiaq_fw.control.allocation_ft import FtModel, SpinState, allocate_ft, motor_speeds
+from zodiaq_fw.control.allocation import (
+    ThrustCurve,
+    allocate,
+    pair_axis_limits,
+    pair_inputs_to_speeds,
+)
+from zodiaq_fw.control.allocation_ft import (
+    FtModel,
+    SpinState,
+    allocate_ft,
+    axis_limits,
+    motor_speeds,
+    present_limits,
+)
 from zodiaq_fw.control.attitude import heading_to_yaw_deg, world_to_body, wrap_deg
-from zodiaq_fw.control.controllers import CascadeAxis, CascadeGains
+from zodiaq_fw.control.controllers import CascadeAxis, CascadeGains, authority_limits
 from zodiaq_fw.control.estimation import Estimate
 from zodiaq_fw.control.modes import Mode, Setpoints
 from zodiaq_fw.geometry import N_MOTORS, PairMixingModel
@@ -34,6 +46,13 @@ class PilotParams:
     heading: CascadeGains  # inertia = I_zz, kg m^2
     blind_throttle: float = 0.5  # BLIND: largest |throttle| of the fixed upward thrust
     ft: FtModel | None = None  # the fault-tolerant allocator's model; None: the pair law
+    # Full authority: (linear, quadratic) drag of heave (N s/m, N s^2/m^2) and yaw (N m s/rad,
+    # N m s^2/rad^2). Given, each cascade's rate_max and accel_max are derived from the
+    # allocator's limits for the failed set (authority_limits with authority_margin), the gains'
+    # own values staying as upper caps; None: the gains' values as they are.
+    heave_drag: tuple[float, float] | None = None
+    yaw_drag: tuple[float, float] | None = None
+    authority_margin: float = 0.8
 
 
 @dataclass(frozen=True)
@@ -71,10 +90,74 @@ class Pilot:
         self._granted = (True, True)
         self.failed: tuple[int, ...] = ()  # motors 1..12 left out of the allocation, ascending
         self._spins = SpinState.initial()
+        self._heave_limits = (math.inf, math.inf)  # the failed set's best, up and down (N)
+        self._depth_gains = (params.depth, params.depth)  # for rising, for going deeper
+        self._limits_of: object = None  # the allocator facets _follow_spins last saw
+        self._derive_limits()
 
     def set_failed(self, motors: Sequence[int]) -> None:
         """Motors (1..12) to leave out from the next tick on (the spins are kept)."""
-        self.failed = tuple(sorted(set(motors)))
+        failed = tuple(sorted(set(motors)))
+        if failed != self.failed:
+            self.failed = failed
+            self._derive_limits()
+
+    def _derive_limits(self) -> None:
+        """Each cascade's rate and acceleration limits from what the allocator gives the present
+        failed set (the integrals are kept)."""
+        p = self.params
+        if p.heave_drag is None or p.yaw_drag is None:
+            return
+        if p.ft is not None:
+            fz_up, fz_down, tz = axis_limits(p.ft, self.failed)
+        else:  # the pair law cannot leave a motor out: its limits are those of all 12
+            fz_up, fz_down, tz = pair_axis_limits(p.mixing, self._cap_radps)
+        self._heave_limits = (fz_up, fz_down)
+        self._limit_depth(fz_up, fz_down)
+        self.heading_axis.gains = self._limited(p.heading, tz, tz, p.yaw_drag)
+        self._limits_of = None
+
+    def _limited(
+        self, gains: CascadeGains, cruise: float, brake: float, drag: tuple[float, float]
+    ) -> CascadeGains:
+        """gains with the rate the force `cruise` holds against the drag and the braking
+        acceleration the force `brake` gives (N or N m), capped by the gains' own values."""
+        margin = self.params.authority_margin
+        rate, _ = authority_limits(cruise, gains.inertia, *drag, margin)
+        _, accel = authority_limits(brake, gains.inertia, *drag, margin)
+        return replace(
+            gains,
+            rate_max=min(gains.rate_max, rate),
+            accel_max=min(gains.accel_max, accel),
+            drag_lin=drag[0],
+            drag_quad=drag[1],
+        )
+
+    def _limit_depth(self, fz_up: float, fz_down: float) -> None:
+        """Depth gains per direction: going deeper (error > 0) cruises on the downward force
+        (body -z) and brakes with the upward one; rising the other way round."""
+        p = self.params
+        assert p.heave_drag is not None
+        self._depth_gains = (
+            self._limited(p.depth, fz_up, fz_down, p.heave_drag),
+            self._limited(p.depth, fz_down, fz_up, p.heave_drag),
+        )
+
+    def _follow_spins(self) -> None:
+        """Depth moves within what the ft allocator's present spins give, where they give less
+        than the failed set's best: a reversal needs a slow motor, so while a move keeps the
+        motors fast the spins stay, and braking must use what they give. Rechecked only when the
+        allocator's facets change (a reversal, a failed set). Heading keeps the best: a turn's
+        spins give little the other way, and its braking is mostly drag (model.md 6)."""
+        p = self.params
+        cache = self._spins.cache
+        if p.ft is None or p.heave_drag is None or cache is None or cache is self._limits_of:
+            return
+        self._limits_of = cache
+        present = present_limits(p.ft, self._spins)
+        if present is not None:
+            best_up, best_down = self._heave_limits
+            self._limit_depth(min(best_up, present[0]), min(best_down, present[1]))
 
     def reset(self) -> None:
         """Loops reset; the allocator's spins are kept (resetting them could reverse motors that
@@ -102,9 +185,9 @@ class Pilot:
         if not heading_hold:
             self.heading_axis.reset()
 
-        depth_force_n = self.depth_axis.update(
-            sp.depth_m - est.depth_m, est.vz_mps, dt_s, self._granted[0]
-        )
+        depth_error_m = sp.depth_m - est.depth_m
+        self.depth_axis.gains = self._depth_gains[depth_error_m > 0.0]
+        depth_force_n = self.depth_axis.update(depth_error_m, est.vz_mps, dt_s, self._granted[0])
         at_top = sp.mode is Mode.SURFACE and est.depth_m < sp.depth_m + SURFACE_NEAR_M
         depth_limited = at_top and depth_force_n < -SURFACE_HOLD_FORCE_N
         if depth_limited:
@@ -155,6 +238,7 @@ class Pilot:
         if p.ft is not None:
             result = allocate_ft(p.ft, layers, self._spins, self.failed)
             self._spins = result.state
+            self._follow_spins()
             speeds = motor_speeds(result.speeds_radps, cap, p.thrust_curve).tolist()
             tz, fx, fy, fz = result.wrench.tolist()
             scales = result.scales
