@@ -215,10 +215,11 @@ class SpinState:
     warm: tuple[np.ndarray, bytes, np.ndarray, np.ndarray] | None = None  # see _solve_warm
 
     @classmethod
-    def initial(cls) -> SpinState:
-        """The pair law's spins (motors 2k-1 and 2k spin s_k), all stopped."""
+    def initial(cls, spins: np.ndarray | None = None) -> SpinState:
+        """All stopped, in the given spins (+-1 each), by default the pair law's (motors 2k-1
+        and 2k spin s_k)."""
         return cls(
-            spins=np.repeat(PAIR_SPIN_SIGNS, 2),
+            spins=np.repeat(PAIR_SPIN_SIGNS, 2) if spins is None else np.asarray(spins, float),
             speeds_radps=np.zeros(N_MOTORS),
             streak=(0,) * N_MOTORS,
             prices=np.zeros(4),
@@ -756,3 +757,27 @@ def present_limits(model: FtModel, state: SpinState) -> tuple[float, float, floa
             )
         ),
     )
+
+
+def start_spins(model: FtModel, failed_motors: Sequence[int] = ()) -> np.ndarray:
+    """Spins to start from with the motors at rest: from the pair law's, single reversals taken
+    one by one while they raise (in this order) the weaker heave sense, the two senses' sum, the
+    weaker yaw sense. Depth moves then get the most heave both ways at once (with all 12 motors:
+    M5 and M10 reversed give 0.1044 N up and down against the pair law spins' 0.0968 N, and
+    0.0078 N m of yaw either way against 0.0070), where the allocator would reverse a motor
+    only while it is slow. Some 10 ms: at start-up, not per tick."""
+    bound = _bound(tuple(sorted({int(m) for m in failed_motors})))
+    spins = SpinState.initial().spins.astype(float)
+    flips = 1.0 - 2.0 * np.eye(N_MOTORS)
+
+    def scores(patterns: np.ndarray) -> list[tuple[float, ...]]:
+        reach = np.round(_reaches(model, patterns, bound), 9)  # ties within rounding are ties
+        return [(min(r[:2]), round(r[0] + r[1], 9), min(r[2:])) for r in reach.tolist()]
+
+    best = scores(spins[None])[0]
+    while True:
+        trial = scores(spins[None] * flips)
+        i = max(range(N_MOTORS), key=lambda j: trial[j])
+        if trial[i] <= best:
+            return spins
+        spins, best = spins * flips[i], trial[i]

@@ -27,6 +27,7 @@ from zodiaq_fw.control.allocation_ft import (
     axis_limits,
     motor_speeds,
     present_limits,
+    start_spins,
 )
 from zodiaq_fw.control.attitude import heading_to_yaw_deg, world_to_body, wrap_deg
 from zodiaq_fw.control.controllers import CascadeAxis, CascadeGains, authority_limits
@@ -89,7 +90,9 @@ class Pilot:
         self.heading_axis = CascadeAxis(params.heading)
         self._granted = (True, True)
         self.failed: tuple[int, ...] = ()  # motors 1..12 left out of the allocation, ascending
-        self._spins = SpinState.initial()
+        # The ft allocator starts in the spins with the most heave both ways (the motors are at
+        # rest: any spins are free now); the pair law's if there is no ft model.
+        self._spins = SpinState.initial(start_spins(params.ft) if params.ft is not None else None)
         self._heave_limits = (math.inf, math.inf)  # the failed set's best, up and down (N)
         self._depth_gains = (params.depth, params.depth)  # for rising, for going deeper
         self._limits_of: object = None  # the allocator facets _follow_spins last saw
