@@ -111,13 +111,17 @@ class Pilot:
         p = self.params
         if p.heave_drag is None or p.yaw_drag is None:
             return
+        # Braking a turn needs torque against the spins that made it: motors slow down and
+        # reverse one at a time, so the turn brakes on what fixed spins give either way, the
+        # pair law's yaw limit (the ft start spins give more: 0.0078 against 0.0065 N m).
+        _, _, tz_brake = pair_axis_limits(p.mixing, self._cap_radps)
         if p.ft is not None:
             fz_up, fz_down, tz = axis_limits(p.ft, self.failed)
         else:  # the pair law cannot leave a motor out: its limits are those of all 12
             fz_up, fz_down, tz = pair_axis_limits(p.mixing, self._cap_radps)
         self._heave_limits = (fz_up, fz_down)
         self._limit_depth(fz_up, fz_down)
-        self.heading_axis.gains = self._limited(p.heading, tz, tz, p.yaw_drag)
+        self.heading_axis.gains = self._limited(p.heading, tz, min(tz, tz_brake), p.yaw_drag)
         self._limits_of = None
 
     def _limited(
