@@ -173,9 +173,11 @@ class SpinParams:
     hold_ticks: int = 10  # After a reversal, ticks before the motor may be tried again;
     retry_ticks: int = 10  # after a trial that lost, likewise.
     # Reversals are tried only while the granted wrench reaches at least 1 / reach_below of the
-    # way to the facets along itself (or a layer is cut): a small demand, e.g. holding against
-    # sensor noise, keeps the spins it has instead of chasing a direction that noise sets.
-    reach_below: float = 2.0
+    # way to the facets along itself (or a layer is cut): with a finite value a small demand,
+    # e.g. holding against sensor noise, keeps the spins it has instead of chasing a direction
+    # that noise sets (the pilot's choice); inf: always, so that slowly growing pure demands end
+    # at the best spins (motors are still slow when the reversals win).
+    reach_below: float = math.inf
 
 
 _DEFAULT_PARAMS = SpinParams()

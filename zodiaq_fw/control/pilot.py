@@ -22,6 +22,7 @@ from zodiaq_fw.control.allocation import (
 )
 from zodiaq_fw.control.allocation_ft import (
     FtModel,
+    SpinParams,
     SpinState,
     allocate_ft,
     axis_limits,
@@ -79,6 +80,10 @@ _BLIND_FORCE_N = 1.0
 # integrating, instead of winding up to full thrust for ever against the water line.
 SURFACE_HOLD_FORCE_N = 0.02
 SURFACE_NEAR_M = 0.15  # "near the top": within this of the SURFACE depth setpoint (m)
+# The ft allocator reverses no motor while the demand uses less than half the room along itself:
+# holding still against sensor noise, reversals won on the reach would wander the spins (fewer
+# motor writes too), e.g. to spins with 0.065 N of heave against the start spins' 0.104 N.
+FT_SPINS = SpinParams(reach_below=2.0)
 
 
 class Pilot:
@@ -243,7 +248,7 @@ class Pilot:
         p = self.params
         cap = self._cap_radps
         if p.ft is not None:
-            result = allocate_ft(p.ft, layers, self._spins, self.failed)
+            result = allocate_ft(p.ft, layers, self._spins, self.failed, FT_SPINS)
             self._spins = result.state
             self._follow_spins()
             speeds = motor_speeds(result.speeds_radps, cap, p.thrust_curve).tolist()
