@@ -72,11 +72,12 @@ sensors:                        # hardware.md 1: one I2C bus
 control:                        # model.md 5: depth and heading closed loop, planar open loop
   rate_hz: 20.0                 # Hz, control tick
   sensor_timeout_s: 1.0         # s, older samples are stale; more than every sensor and tick period
-  allocation: pairs             # pairs: the paper's law; ft: each motor's speed and spin, failed left out
+  allocation: ft                # ft: each motor's speed and spin, failed left out; pairs: the paper's law
   # Speed and acceleration limits of depth and heading moves are derived from the allocator's
   # heave and yaw limits for the failed set (control/controllers.py authority_limits): this share
   # of them, against the drag and inertia above. The v/a/r/alpha keys below only cap them.
-  authority_margin: 0.8
+  authority_margin: 0.8         # share of the heave/yaw limit a move cruises on
+  braking_margin: 0.6           # share of the force against the move its braking counts on
   depth:                        # speed-limited cascade with integral action
     v_max_mps: 0.06             # m/s, cap (derived: 0.0388 ft, 0.0341 pairs, all motors)
     a_max_mps2: 0.01            # m/s^2, cap (derived: 0.0055 ft, 0.0043 pairs)

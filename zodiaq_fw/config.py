@@ -459,8 +459,17 @@ class ControlConfig:
             max=1.0,
         ),
     )
+    braking_margin: float = field(
+        default=0.6,
+        metadata=_meta(
+            doc="share of the allocator's force against a move that its braking counts on "
+            "(an as-built robot's motors may give a quarter less than the model)",
+            gt=0.0,
+            max=1.0,
+        ),
+    )
     allocation: Literal["ft", "pairs"] = field(
-        default="pairs",
+        default="ft",
         metadata=_meta(
             doc="wrench allocation: ft (each motor's speed and spin, failed motors left out; "
             "control/allocation_ft.py) or pairs (the paper's pair law; control/allocation.py)"

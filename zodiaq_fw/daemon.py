@@ -157,6 +157,7 @@ def pilot_params(cfg: Config) -> PilotParams:
         heave_drag=(cfg.robot.heave_drag_lin_nspm, cfg.robot.heave_drag_quad_nspm2),
         yaw_drag=(cfg.robot.yaw_drag_lin_nmspr, cfg.robot.yaw_drag_quad_nms2pr2),
         authority_margin=cfg.control.authority_margin,
+        braking_margin=cfg.control.braking_margin,
     )
 
 

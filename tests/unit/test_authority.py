@@ -152,8 +152,11 @@ def test_pilot_derives_the_limits_per_allocator_and_failed_set() -> None:
     assert ft.heading_axis.gains.rate_max < before
     fz_up, fz_down, _ = axis_limits(MODEL, (2,))
     rising, deeper = ft._depth_gains
-    rate_up, accel_up = authority_limits(fz_up, HEAVE_INERTIA, *HEAVE_DRAG, 0.8)
-    rate_down, accel_down = authority_limits(fz_down, HEAVE_INERTIA, *HEAVE_DRAG, 0.8)
+    rate_up, _ = authority_limits(fz_up, HEAVE_INERTIA, *HEAVE_DRAG, 0.8)
+    rate_down, _ = authority_limits(fz_down, HEAVE_INERTIA, *HEAVE_DRAG, 0.8)
+    # Braking counts on braking_margin (0.6) of the force against the move.
+    _, accel_up = authority_limits(fz_up, HEAVE_INERTIA, *HEAVE_DRAG, 0.6)
+    _, accel_down = authority_limits(fz_down, HEAVE_INERTIA, *HEAVE_DRAG, 0.6)
     # Going deeper cruises on the downward force and brakes with the upward one.
     assert deeper.rate_max == pytest.approx(rate_down) and deeper.accel_max == pytest.approx(
         accel_up

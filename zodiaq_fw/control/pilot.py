@@ -55,6 +55,7 @@ class PilotParams:
     heave_drag: tuple[float, float] | None = None
     yaw_drag: tuple[float, float] | None = None
     authority_margin: float = 0.8
+    braking_margin: float = 0.6  # the share of the opposite force the braking curve counts on
 
 
 @dataclass(frozen=True)
@@ -118,7 +119,8 @@ class Pilot:
             return
         # Braking a turn needs torque against the spins that made it: motors slow down and
         # reverse one at a time, so the turn brakes on what fixed spins give either way, the
-        # pair law's yaw limit (the ft start spins give more: 0.0078 against 0.0065 N m).
+        # pair law's yaw limit (the ft start spins give more: 0.0078 against 0.0065 N m; with
+        # failed motors no more than the failed set's best).
         _, _, tz_brake = pair_axis_limits(p.mixing, self._cap_radps)
         if p.ft is not None:
             fz_up, fz_down, tz = axis_limits(p.ft, self.failed)
@@ -134,9 +136,9 @@ class Pilot:
     ) -> CascadeGains:
         """gains with the rate the force `cruise` holds against the drag and the braking
         acceleration the force `brake` gives (N or N m), capped by the gains' own values."""
-        margin = self.params.authority_margin
-        rate, _ = authority_limits(cruise, gains.inertia, *drag, margin)
-        _, accel = authority_limits(brake, gains.inertia, *drag, margin)
+        p = self.params
+        rate, _ = authority_limits(cruise, gains.inertia, *drag, p.authority_margin)
+        _, accel = authority_limits(brake, gains.inertia, *drag, p.braking_margin)
         return replace(
             gains,
             rate_max=min(gains.rate_max, rate),
@@ -159,8 +161,9 @@ class Pilot:
         """Depth moves within what the ft allocator's present spins give, where they give less
         than the failed set's best: a reversal needs a slow motor, so while a move keeps the
         motors fast the spins stay, and braking must use what they give. Rechecked only when the
-        allocator's facets change (a reversal, a failed set). Heading keeps the best: a turn's
-        spins give little the other way, and its braking is mostly drag (model.md 6)."""
+        allocator's facets change (a reversal, a failed set). Heading keeps its limits: a turn
+        wins its spins by reversals while the torque asked is cut short, and brakes on the pair
+        law's torque (_derive_limits)."""
         p = self.params
         cache = self._spins.cache
         if p.ft is None or p.heave_drag is None or cache is None or cache is self._limits_of:
