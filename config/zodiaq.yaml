@@ -72,15 +72,15 @@ sensors:                        # hardware.md 1: one I2C bus
 control:                        # model.md 5: depth and heading closed loop, planar open loop
   rate_hz: 20.0                 # Hz, control tick
   sensor_timeout_s: 1.0         # s, older samples are stale; more than every sensor and tick period
-  allocation: ft                # ft: each motor's speed and spin, failed left out; pairs: the paper's law
-  # Speed and acceleration limits of depth and heading moves are derived from the allocator's
-  # heave and yaw limits for the failed set (control/controllers.py authority_limits): this share
-  # of them, against the drag and inertia above. The v/a/r/alpha keys below only cap them.
+  allocation: pairs             # pairs: the paper's law; ft: each motor's speed and spin, failed left out
+  # Speed and braking limits of depth and heading moves are derived from the allocator's heave
+  # and yaw limits for the failed set (control/controllers.py authority_limits): these shares of
+  # them, against the drag and inertia above. The v/a/r/alpha keys below only cap them.
   authority_margin: 0.8         # share of the heave/yaw limit a move cruises on
   braking_margin: 0.6           # share of the force against the move its braking counts on
   depth:                        # speed-limited cascade with integral action
     v_max_mps: 0.06             # m/s, cap (derived: 0.0388 ft, 0.0341 pairs, all motors)
-    a_max_mps2: 0.01            # m/s^2, cap (derived: 0.0055 ft, 0.0043 pairs)
+    a_max_mps2: 0.01            # m/s^2, cap (derived braking: 0.0041 ft, 0.0033 pairs)
     kp_per_s: 0.4               # 1/s, depth error -> speed
     kv_per_s: 1.0               # 1/s, speed error -> acceleration
     ki_per_s: 0.05              # 1/s, integral gain (neutral buoyancy is never exact)
@@ -89,7 +89,7 @@ control:                        # model.md 5: depth and heading closed loop, pla
     bias_walk_mps2: 0.001       # m/s^2 per sqrt(s), estimator: drift of that unexplained part
   heading:
     r_max_radps: 0.4            # rad/s, cap (derived: 0.266 ft, 0.140 pairs, all motors)
-    alpha_max_radps2: 0.2       # rad/s^2, cap (derived: 0.107 ft, 0.030 pairs)
+    alpha_max_radps2: 0.2       # rad/s^2, cap (derived braking: 0.023, both allocators)
     kp_per_s: 0.6               # 1/s, heading error -> yaw rate
     kr_per_s: 2.0               # 1/s, yaw rate error -> yaw acceleration
     ki_per_s: 0.05              # 1/s, integral gain

@@ -469,7 +469,7 @@ class ControlConfig:
         ),
     )
     allocation: Literal["ft", "pairs"] = field(
-        default="ft",
+        default="pairs",
         metadata=_meta(
             doc="wrench allocation: ft (each motor's speed and spin, failed motors left out; "
             "control/allocation_ft.py) or pairs (the paper's pair law; control/allocation.py)"

@@ -745,20 +745,14 @@ def present_limits(model: FtModel, state: SpinState) -> tuple[float, float, floa
     z = state.cache
     if z is None:
         return None
-    # per_room rows are c_j / room: 1 / reach along +axis j is their largest, along -axis minus
-    # their smallest (no facet in that direction: unbounded, which a zonotope never is).
-    top, bottom = z.per_room.max(axis=1), z.per_room.min(axis=1)
-    fz, tz = model.row_scale[3], model.row_scale[0]
-    return (
-        float(fz / top[3]) if top[3] > 0.0 else 0.0,
-        float(fz / -bottom[3]) if bottom[3] < 0.0 else 0.0,
-        float(
-            tz
-            * min(
-                1.0 / top[0] if top[0] > 0.0 else 0.0, -1.0 / bottom[0] if bottom[0] < 0.0 else 0.0
-            )
-        ),
+    # per_room rows are c_j / room: the reach along +axis j is 1 / their largest, along -axis
+    # -1 / their smallest (0 if no facet bounds it, which for a zonotope means a flat one).
+    top, bottom = z.per_room.max(axis=1), -z.per_room.min(axis=1)
+    up, down, yaw_plus, yaw_minus = (
+        1.0 / q if q > 0.0 else 0.0 for q in (top[3], bottom[3], top[0], bottom[0])
     )
+    fz, tz = model.row_scale[3], model.row_scale[0]
+    return float(fz * up), float(fz * down), float(tz * min(yaw_plus, yaw_minus))
 
 
 def start_spins(model: FtModel, failed_motors: Sequence[int] = ()) -> np.ndarray:

@@ -55,7 +55,7 @@ class PilotParams:
     heave_drag: tuple[float, float] | None = None
     yaw_drag: tuple[float, float] | None = None
     authority_margin: float = 0.8
-    braking_margin: float = 0.6  # the share of the opposite force the braking curve counts on
+    braking_margin: float = 0.6  # the share of the opposite force depth braking counts on
 
 
 @dataclass(frozen=True)
@@ -128,17 +128,26 @@ class Pilot:
             fz_up, fz_down, tz = pair_axis_limits(p.mixing, self._cap_radps)
         self._heave_limits = (fz_up, fz_down)
         self._limit_depth(fz_up, fz_down)
-        self.heading_axis.gains = self._limited(p.heading, tz, min(tz, tz_brake), p.yaw_drag)
+        # (A turn brakes mostly on the drag, and on authority_margin of that torque: the half
+        # turn overshot 0.1-0.2 deg, as-built robots' heading steps held their bars.)
+        self.heading_axis.gains = self._limited(
+            p.heading, tz, min(tz, tz_brake), p.yaw_drag, p.authority_margin
+        )
         self._limits_of = None
 
     def _limited(
-        self, gains: CascadeGains, cruise: float, brake: float, drag: tuple[float, float]
+        self,
+        gains: CascadeGains,
+        cruise: float,
+        brake: float,
+        drag: tuple[float, float],
+        brake_margin: float,
     ) -> CascadeGains:
         """gains with the rate the force `cruise` holds against the drag and the braking
-        acceleration the force `brake` gives (N or N m), capped by the gains' own values."""
-        p = self.params
-        rate, _ = authority_limits(cruise, gains.inertia, *drag, p.authority_margin)
-        _, accel = authority_limits(brake, gains.inertia, *drag, p.braking_margin)
+        acceleration brake_margin of the force `brake` gives (N or N m), capped by the gains'
+        own values."""
+        rate, _ = authority_limits(cruise, gains.inertia, *drag, self.params.authority_margin)
+        _, accel = authority_limits(brake, gains.inertia, *drag, brake_margin)
         return replace(
             gains,
             rate_max=min(gains.rate_max, rate),
@@ -153,8 +162,8 @@ class Pilot:
         p = self.params
         assert p.heave_drag is not None
         self._depth_gains = (
-            self._limited(p.depth, fz_up, fz_down, p.heave_drag),
-            self._limited(p.depth, fz_down, fz_up, p.heave_drag),
+            self._limited(p.depth, fz_up, fz_down, p.heave_drag, p.braking_margin),
+            self._limited(p.depth, fz_down, fz_up, p.heave_drag, p.braking_margin),
         )
 
     def _follow_spins(self) -> None:
