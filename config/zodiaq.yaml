@@ -77,7 +77,7 @@ control:                        # model.md 5: depth and heading closed loop, pla
   # and yaw limits for the failed set (control/controllers.py authority_limits): these shares of
   # them, against the drag and inertia above. The v/a/r/alpha keys below only cap them.
   authority_margin: 0.8         # share of the heave/yaw limit a move cruises on
-  braking_margin: 0.6           # share of the force against the move its braking counts on
+  braking_margin: 0.6           # share of the force against a depth move its braking counts on
   depth:                        # speed-limited cascade with integral action
     v_max_mps: 0.06             # m/s, cap (derived: 0.0388 ft, 0.0341 pairs, all motors)
     a_max_mps2: 0.01            # m/s^2, cap (derived braking: 0.0041 ft, 0.0033 pairs)
@@ -89,7 +89,7 @@ control:                        # model.md 5: depth and heading closed loop, pla
     bias_walk_mps2: 0.001       # m/s^2 per sqrt(s), estimator: drift of that unexplained part
   heading:
     r_max_radps: 0.4            # rad/s, cap (derived: 0.266 ft, 0.140 pairs, all motors)
-    alpha_max_radps2: 0.2       # rad/s^2, cap (derived braking: 0.023, both allocators)
+    alpha_max_radps2: 0.2       # rad/s^2, cap (derived braking: 0.030, both allocators)
     kp_per_s: 0.6               # 1/s, heading error -> yaw rate
     kr_per_s: 2.0               # 1/s, yaw rate error -> yaw acceleration
     ki_per_s: 0.05              # 1/s, integral gain

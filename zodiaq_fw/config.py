@@ -462,7 +462,7 @@ class ControlConfig:
     braking_margin: float = field(
         default=0.6,
         metadata=_meta(
-            doc="share of the allocator's force against a move that its braking counts on "
+            doc="share of the allocator's force against a depth move that its braking counts on "
             "(an as-built robot's motors may give a quarter less than the model)",
             gt=0.0,
             max=1.0,
