@@ -178,6 +178,12 @@ class SpinParams:
     persist_ticks: int = 3  # for this many ticks in a row.
     hold_ticks: int = 10  # After a reversal, ticks before the motor may be tried again;
     retry_ticks: int = 10  # after a trial that lost, likewise.
+    # Reversals are tried only while the granted wrench reaches at least 1 / reach_below of the
+    # way to the facets along itself (or a layer is cut): with a finite value a small demand,
+    # e.g. holding against sensor noise, keeps the spins it has instead of chasing a direction
+    # that noise sets (the pilot's choice); inf: always, so that slowly growing pure demands end
+    # at the best spins (motors are still slow when the reversals win).
+    reach_below: float = math.inf
 
 
 _DEFAULT_PARAMS = SpinParams()
@@ -217,10 +223,11 @@ class SpinState:
     warm: tuple[np.ndarray, bytes, np.ndarray, np.ndarray] | None = None  # see _solve_warm
 
     @classmethod
-    def initial(cls) -> SpinState:
-        """The pair law's spins (motors 2k-1 and 2k spin s_k), all stopped."""
+    def initial(cls, spins: np.ndarray | None = None) -> SpinState:
+        """All stopped, in the given spins (+-1 each), by default the pair law's (motors 2k-1
+        and 2k spin s_k)."""
         return cls(
-            spins=np.repeat(PAIR_SPIN_SIGNS, 2),
+            spins=np.repeat(PAIR_SPIN_SIGNS, 2) if spins is None else np.asarray(spins, float),
             speeds_radps=np.zeros(N_MOTORS),
             streak=(0,) * N_MOTORS,
             prices=np.zeros(4),
@@ -532,7 +539,7 @@ def allocate_ft(
     cache: _Zonotope | None = z
     old_streak = state.streak
     streak = [n + 1 if n < 0 else 0 for n in old_streak]
-    if not rebuilt and top > 0.0:
+    if not rebuilt and top * p.reach_below >= 1.0:
         limits = z.turn_gain[q >= top * (1.0 - 1e-9)]  # mostly one facet: no reduction then
         gain = (limits[0] if limits.shape[0] == 1 else limits.min(0)).tolist()
         slow, margin = p.reverse_below * model.cap_radps, p.margin
@@ -662,3 +669,117 @@ def can_hold(
             if not bool(np.all(scales >= 1.0 - _SHARE_TOL)):
                 return False
     return True
+
+
+# [tau_z, Fx, Fy, Fz] axes axis_limits reaches along: heave up, heave down, yaw +, yaw -.
+_AXES = np.array(
+    [[0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0, -1.0], [1.0, 0.0, 0.0, 0.0], [-1.0, 0, 0, 0]]
+)
+
+
+def _reaches(model: FtModel, patterns: np.ndarray, bound: np.ndarray) -> np.ndarray:
+    """(P, 4): how far each spin pattern's zonotope reaches along _AXES (normalised units).
+
+    min over the triples' normals c (both signs) with c.e > 0 of h(c) / c.e; a triple holding a
+    failed motor gives a plane that is no facet, but h(c) still bounds c.w, so it does no harm."""
+    tri = model.triples
+    raw = model.normals0[None] + np.einsum("ptk,tkj->ptj", patterns[:, tri], model.normals_spin)
+    yaw = np.zeros((patterns.shape[0], 4, N_MOTORS))
+    yaw[:, 0, :] = patterns * model.spin_yaw
+    p = np.einsum("ptj,pji->pti", raw, model.thrust_cols[None] + yaw)
+    out = np.empty((patterns.shape[0], len(_AXES)))
+    for sign in (1.0, -1.0):
+        support = np.maximum(sign * p, 0.0) @ bound  # (P, T)
+        rise = sign * (raw @ _AXES.T)  # (P, T, 4)
+        ratio = np.where(
+            rise > 1e-12, support[..., None] / np.where(rise > 1e-12, rise, 1.0), np.inf
+        )
+        out = ratio.min(1) if sign > 0 else np.minimum(out, ratio.min(1))
+    return out
+
+
+_AXIS_LIMITS: dict[tuple[int, ...], tuple[float, float, float]] = {}
+
+
+def axis_limits(model: FtModel, failed_motors: Sequence[int] = ()) -> tuple[float, float, float]:
+    """The largest heave force up and down (N, body +z and -z) and yaw torque (N m, either sense)
+    the motors not failed give, the other three of [tau_z, Fx, Fy, Fz] held at zero, over the spin
+    choices (model.md 6: 0.1044 N and 0.0228 N m with all 12).
+
+    Per axis, from the pair law's spins (where the allocator starts), the best of the 12 single
+    reversals is taken while it reaches further: the allocator too reverses one motor at a time
+    when that wins, and with all 12 motors, M5 or a HAT gone this ends at the best of all 4096
+    patterns (tests/unit/test_authority.py). Reversing every motor mirrors the yaw, so either
+    sense of yaw is the larger found. Cached per failed set (some 10 ms to build; not per tick).
+    If the live columns span less than R^4 (no facets from triples), the answer is 0 on every axis.
+    """
+    key = tuple(sorted({int(m) for m in failed_motors}))
+    cached = _AXIS_LIMITS.get(key)
+    if cached is not None:
+        return cached
+    bound = _bound(key)
+    live = bound > 0.0
+    cols = np.hstack([model.columns(np.ones(N_MOTORS)), model.columns(-np.ones(N_MOTORS))])
+    reach = np.zeros(len(_AXES))
+    if np.linalg.matrix_rank(cols[:, np.tile(live, 2)]) == 4:
+        flips = 1.0 - 2.0 * np.eye(N_MOTORS)
+        for k in range(len(_AXES)):
+            spins = SpinState.initial().spins.astype(float)
+            reach[k] = _reaches(model, spins[None], bound)[0, k]
+            while True:
+                trial = _reaches(model, spins[None] * flips, bound)[:, k]
+                best = int(trial.argmax())
+                if trial[best] <= reach[k] * (1.0 + 1e-9):
+                    break
+                spins, reach[k] = spins * flips[best], float(trial[best])
+    fz = model.row_scale[3]
+    limits = (
+        float(reach[0] * fz),
+        float(reach[1] * fz),
+        float(reach[2:].max() * model.row_scale[0]),
+    )
+    if len(_AXIS_LIMITS) < 4096:
+        _AXIS_LIMITS[key] = limits
+    return limits
+
+
+def present_limits(model: FtModel, state: SpinState) -> tuple[float, float, float] | None:
+    """What the present spins give, as axis_limits counts (heave up, heave down, N; yaw, N m, the
+    smaller sense), from the facets the state keeps; None before the first allocation or on the
+    tick after a reversal (no facets kept yet). A reversal needs a slow motor, so while a move
+    holds the motors fast these are what the allocator can give, e.g. to brake with."""
+    z = state.cache
+    if z is None:
+        return None
+    # per_room rows are c_j / room: the reach along +axis j is 1 / their largest, along -axis
+    # -1 / their smallest (0 if no facet bounds it, which for a zonotope means a flat one).
+    top, bottom = z.per_room.max(axis=1), -z.per_room.min(axis=1)
+    up, down, yaw_plus, yaw_minus = (
+        1.0 / q if q > 0.0 else 0.0 for q in (top[3], bottom[3], top[0], bottom[0])
+    )
+    fz, tz = model.row_scale[3], model.row_scale[0]
+    return float(fz * up), float(fz * down), float(tz * min(yaw_plus, yaw_minus))
+
+
+def start_spins(model: FtModel, failed_motors: Sequence[int] = ()) -> np.ndarray:
+    """Spins to start from with the motors at rest: from the pair law's, single reversals taken
+    one by one while they raise (in this order) the weaker heave sense, the two senses' sum, the
+    weaker yaw sense. Depth moves then get the most heave both ways at once (with all 12 motors:
+    M5 and M10 reversed give 0.1044 N up and down against the pair law spins' 0.0968 N, and
+    0.0078 N m of yaw either way against 0.0070), where the allocator would reverse a motor
+    only while it is slow. Some 10 ms: at start-up, not per tick."""
+    bound = _bound(tuple(sorted({int(m) for m in failed_motors})))
+    spins = SpinState.initial().spins.astype(float)
+    flips = 1.0 - 2.0 * np.eye(N_MOTORS)
+
+    def scores(patterns: np.ndarray) -> list[tuple[float, ...]]:
+        reach = np.round(_reaches(model, patterns, bound), 9)  # ties within rounding are ties
+        return [(min(r[:2]), round(r[0] + r[1], 9), min(r[2:])) for r in reach.tolist()]
+
+    best = scores(spins[None])[0]
+    while True:
+        trial = scores(spins[None] * flips)
+        i = max(range(N_MOTORS), key=lambda j: trial[j])
+        if trial[i] <= best:
+            return spins
+        spins, best = spins * flips[i], trial[i]

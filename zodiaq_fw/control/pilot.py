@@ -12,12 +12,26 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
-from zodiaq_fw.control.allocation import ThrustCurve, allocate, pair_inputs_to_speeds
-from zodiaq_fw.control.allocation_ft import FtModel, SpinState, allocate_ft, motor_speeds
+from zodiaq_fw.control.allocation import (
+    ThrustCurve,
+    allocate,
+    pair_axis_limits,
+    pair_inputs_to_speeds,
+)
+from zodiaq_fw.control.allocation_ft import (
+    FtModel,
+    SpinParams,
+    SpinState,
+    allocate_ft,
+    axis_limits,
+    motor_speeds,
+    present_limits,
+    start_spins,
+)
 from zodiaq_fw.control.attitude import heading_to_yaw_deg, world_to_body, wrap_deg
-from zodiaq_fw.control.controllers import CascadeAxis, CascadeGains
+from zodiaq_fw.control.controllers import CascadeAxis, CascadeGains, authority_limits
 from zodiaq_fw.control.estimation import Estimate
 from zodiaq_fw.control.modes import Mode, Setpoints
 from zodiaq_fw.geometry import N_MOTORS, PairMixingModel
@@ -34,6 +48,14 @@ class PilotParams:
     heading: CascadeGains  # inertia = I_zz, kg m^2
     blind_throttle: float = 0.5  # BLIND: largest |throttle| of the fixed upward thrust
     ft: FtModel | None = None  # the fault-tolerant allocator's model; None: the pair law
+    # Full authority: (linear, quadratic) drag of heave (N s/m, N s^2/m^2) and yaw (N m s/rad,
+    # N m s^2/rad^2). Given, each cascade's rate_max and accel_max are derived from the
+    # allocator's limits for the failed set (authority_limits with authority_margin), the gains'
+    # own values staying as upper caps; None: the gains' values as they are.
+    heave_drag: tuple[float, float] | None = None
+    yaw_drag: tuple[float, float] | None = None
+    authority_margin: float = 0.8
+    braking_margin: float = 0.6  # the share of the opposite force depth braking counts on
 
 
 @dataclass(frozen=True)
@@ -59,6 +81,10 @@ _BLIND_FORCE_N = 1.0
 # integrating, instead of winding up to full thrust for ever against the water line.
 SURFACE_HOLD_FORCE_N = 0.02
 SURFACE_NEAR_M = 0.15  # "near the top": within this of the SURFACE depth setpoint (m)
+# The ft allocator reverses no motor while the demand uses less than half the room along itself:
+# holding still against sensor noise, reversals won on the reach would wander the spins (fewer
+# motor writes too), e.g. to spins with 0.065 N of heave against the start spins' 0.104 N.
+FT_SPINS = SpinParams(reach_below=2.0)
 
 
 class Pilot:
@@ -70,11 +96,92 @@ class Pilot:
         self.heading_axis = CascadeAxis(params.heading)
         self._granted = (True, True)
         self.failed: tuple[int, ...] = ()  # motors 1..12 left out of the allocation, ascending
-        self._spins = SpinState.initial()
+        # The ft allocator starts in the spins with the most heave both ways (the motors are at
+        # rest: any spins are free now); the pair law's if there is no ft model.
+        self._spins = SpinState.initial(start_spins(params.ft) if params.ft is not None else None)
+        self._heave_limits = (math.inf, math.inf)  # the failed set's best, up and down (N)
+        self._depth_gains = (params.depth, params.depth)  # for rising, for going deeper
+        self._limits_of: object = None  # the allocator facets _follow_spins last saw
+        self._derive_limits()
 
     def set_failed(self, motors: Sequence[int]) -> None:
         """Motors (1..12) to leave out from the next tick on (the spins are kept)."""
-        self.failed = tuple(sorted(set(motors)))
+        failed = tuple(sorted(set(motors)))
+        if failed != self.failed:
+            self.failed = failed
+            self._derive_limits()
+
+    def _derive_limits(self) -> None:
+        """Each cascade's rate and acceleration limits from what the allocator gives the present
+        failed set (the integrals are kept)."""
+        p = self.params
+        if p.heave_drag is None or p.yaw_drag is None:
+            return
+        # Braking a turn needs torque against the spins that made it: motors slow down and
+        # reverse one at a time, so the turn brakes on what fixed spins give either way, the
+        # pair law's yaw limit (the ft start spins give more: 0.0078 against 0.0065 N m; with
+        # failed motors no more than the failed set's best).
+        _, _, tz_brake = pair_axis_limits(p.mixing, self._cap_radps)
+        if p.ft is not None:
+            fz_up, fz_down, tz = axis_limits(p.ft, self.failed)
+        else:  # the pair law cannot leave a motor out: its limits are those of all 12
+            fz_up, fz_down, tz = pair_axis_limits(p.mixing, self._cap_radps)
+        self._heave_limits = (fz_up, fz_down)
+        self._limit_depth(fz_up, fz_down)
+        # (A turn brakes mostly on the drag, and on authority_margin of that torque: the half
+        # turn overshot 0.1-0.2 deg, as-built robots' heading steps held their bars.)
+        self.heading_axis.gains = self._limited(
+            p.heading, tz, min(tz, tz_brake), p.yaw_drag, p.authority_margin
+        )
+        self._limits_of = None
+
+    def _limited(
+        self,
+        gains: CascadeGains,
+        cruise: float,
+        brake: float,
+        drag: tuple[float, float],
+        brake_margin: float,
+    ) -> CascadeGains:
+        """gains with the rate the force `cruise` holds against the drag and the braking
+        acceleration brake_margin of the force `brake` gives (N or N m), capped by the gains'
+        own values."""
+        rate, _ = authority_limits(cruise, gains.inertia, *drag, self.params.authority_margin)
+        _, accel = authority_limits(brake, gains.inertia, *drag, brake_margin)
+        return replace(
+            gains,
+            rate_max=min(gains.rate_max, rate),
+            accel_max=min(gains.accel_max, accel),
+            drag_lin=drag[0],
+            drag_quad=drag[1],
+        )
+
+    def _limit_depth(self, fz_up: float, fz_down: float) -> None:
+        """Depth gains per direction: going deeper (error > 0) cruises on the downward force
+        (body -z) and brakes with the upward one; rising the other way round."""
+        p = self.params
+        assert p.heave_drag is not None
+        self._depth_gains = (
+            self._limited(p.depth, fz_up, fz_down, p.heave_drag, p.braking_margin),
+            self._limited(p.depth, fz_down, fz_up, p.heave_drag, p.braking_margin),
+        )
+
+    def _follow_spins(self) -> None:
+        """Depth moves within what the ft allocator's present spins give, where they give less
+        than the failed set's best: a reversal needs a slow motor, so while a move keeps the
+        motors fast the spins stay, and braking must use what they give. Rechecked only when the
+        allocator's facets change (a reversal, a failed set). Heading keeps its limits: a turn
+        wins its spins by reversals while the torque asked is cut short, and brakes on the pair
+        law's torque (_derive_limits)."""
+        p = self.params
+        cache = self._spins.cache
+        if p.ft is None or p.heave_drag is None or cache is None or cache is self._limits_of:
+            return
+        self._limits_of = cache
+        present = present_limits(p.ft, self._spins)
+        if present is not None:
+            best_up, best_down = self._heave_limits
+            self._limit_depth(min(best_up, present[0]), min(best_down, present[1]))
 
     def reset(self) -> None:
         """Loops reset; the allocator's spins are kept (resetting them could reverse motors that
@@ -102,9 +209,9 @@ class Pilot:
         if not heading_hold:
             self.heading_axis.reset()
 
-        depth_force_n = self.depth_axis.update(
-            sp.depth_m - est.depth_m, est.vz_mps, dt_s, self._granted[0]
-        )
+        depth_error_m = sp.depth_m - est.depth_m
+        self.depth_axis.gains = self._depth_gains[depth_error_m > 0.0]
+        depth_force_n = self.depth_axis.update(depth_error_m, est.vz_mps, dt_s, self._granted[0])
         at_top = sp.mode is Mode.SURFACE and est.depth_m < sp.depth_m + SURFACE_NEAR_M
         depth_limited = at_top and depth_force_n < -SURFACE_HOLD_FORCE_N
         if depth_limited:
@@ -153,8 +260,9 @@ class Pilot:
         p = self.params
         cap = self._cap_radps
         if p.ft is not None:
-            result = allocate_ft(p.ft, layers, self._spins, self.failed)
+            result = allocate_ft(p.ft, layers, self._spins, self.failed, FT_SPINS)
             self._spins = result.state
+            self._follow_spins()
             speeds = motor_speeds(result.speeds_radps, cap, p.thrust_curve).tolist()
             tz, fx, fy, fz = result.wrench.tolist()
             scales = result.scales
