@@ -659,8 +659,9 @@ def load_scenario(
     """A shipped scenario by name (e.g. 'square') or a YAML file by path, checked against the
     firmware config at config_path (see parse_scenario)."""
     path = Path(name_or_path)
-    if not path.exists() and path.suffix == "":
-        shipped = shipped_scenarios()
+    shipped = shipped_scenarios()
+    # A name may hold a dot (depth-change-0.7m): only a .yaml/.yml that is not there is a path.
+    if not path.exists() and (name_or_path in shipped or path.suffix not in (".yaml", ".yml")):
         if name_or_path not in shipped:
             raise ScenarioError(
                 f"{name_or_path}: no such file or shipped scenario; shipped: {', '.join(shipped)}"
