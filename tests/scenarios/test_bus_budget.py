@@ -73,7 +73,10 @@ def test_the_old_traffic_overloads_the_bus_at_50_hz() -> None:
     old, lean = summary("square", 1, old_traffic=True), summary("square", 1)
     assert old["i2c_busy_pct"] > 80.0, old["i2c_by_device"]
     assert old["tick_late_pct"] > 0.5, old["tick_late_pct"]
-    assert lean["tick_late_pct"] == 0.0 and lean["i2c_busy_pct"] < 0.5 * old["i2c_busy_pct"]
+    # The lean traffic: within the bar (< 1 %) and a tenth of the old traffic's at most
+    # (one tick in 8,750 can start 2 ms late, behind a bus job that ran long).
+    assert lean["tick_late_pct"] < min(1.0, 0.1 * old["tick_late_pct"]), lean["tick_late_pct"]
+    assert lean["i2c_busy_pct"] < 0.5 * old["i2c_busy_pct"], lean["i2c_by_device"]
 
 
 def test_bus_figures_are_recomputed_from_the_csv() -> None:
