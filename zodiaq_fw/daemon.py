@@ -239,6 +239,7 @@ class Daemon:
                 w.motor
             }
         self._failed: frozenset[int] = frozenset()  # applied to the pilot
+        self._failed_mask = 0  # its telemetry bits (failed_mask)
         self._declared_kept = self.helm.failed_motors  # as in FAILED_MOTORS_FILE
         self._holds: dict[frozenset[int], bool] = {}  # can_hold per failed set, once each
         self.estimator = Estimator(estimator_params(cfg))
@@ -487,6 +488,12 @@ class Daemon:
         if kept:
             self._event("motors", f"declared failed before: {_motor_list(kept)} (from {path})")
         self.helm.failed_motors = self._declared_kept = frozenset(self.cfg.motors.failed) | kept
+        # What a HAT lost mid-dive leaves, worked out now, not in the tick it is lost in (a
+        # search over spins and a zonotope each: tens of ms on the Pi).
+        for motors in self._hat_motors.values():
+            failed = self._declared_kept | motors
+            self.pilot.axis_limits(sorted(failed))
+            self._can_hold_set(failed)
 
     def _save_failed_motors(self, motors: frozenset[int]) -> None:
         self.state_dir.mkdir(parents=True, exist_ok=True)
@@ -513,6 +520,7 @@ class Daemon:
         if failed is self._failed or failed == self._failed:
             return
         self._failed = failed
+        self._failed_mask = sum(_MOTOR_BITS[m - 1] for m in failed)
         self.pilot.set_failed(sorted(failed))
         note = _motor_list(failed) if failed else "none"
         lost = failed - declared
@@ -910,6 +918,9 @@ class Daemon:
         failed = self.helm.failed_motors
         for address in hats_lost:
             failed = failed | self._hat_motors.get(address, frozenset())
+        return self._can_hold_set(failed)
+
+    def _can_hold_set(self, failed: frozenset[int]) -> bool:
         if failed not in self._holds:
             ft = self.pilot.params.ft
             self._holds[failed] = ft is not None and can_hold(
@@ -974,7 +985,7 @@ class Daemon:
             "driven_mask": sum([bit for bit, t in zip(_MOTOR_BITS, driven) if t == t]),
             "tick_late_ms": 1000.0 * late_s,
             "camera_recording": int(self.camera.recording),
-            "failed_mask": sum(_MOTOR_BITS[m - 1] for m in self._failed),
+            "failed_mask": self._failed_mask,
             **self._health_row(now),
         }
         row.update(zip(_THROTTLE_COLUMNS, out.throttles))

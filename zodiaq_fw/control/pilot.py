@@ -102,6 +102,7 @@ class Pilot:
         self._heave_limits = (math.inf, math.inf)  # the failed set's best, up and down (N)
         self._depth_gains = (params.depth, params.depth)  # for rising, for going deeper
         self._limits_of: object = None  # the allocator facets _follow_spins last saw
+        self._axis_limits: dict[tuple[int, ...], tuple[float, float, float]] = {}
         self._derive_limits()
 
     def set_failed(self, motors: Sequence[int]) -> None:
@@ -110,6 +111,20 @@ class Pilot:
         if failed != self.failed:
             self.failed = failed
             self._derive_limits()
+
+    def axis_limits(self, failed: Sequence[int]) -> tuple[float, float, float]:
+        """(heave up N, heave down N, yaw N m) the allocator gives with `failed` left out; kept
+        per failed set (a search over spins: some 20 ms here, several times that on a Pi)."""
+        key = tuple(sorted(set(failed)))
+        limits = self._axis_limits.get(key)
+        if limits is None:
+            p = self.params
+            if p.ft is not None:
+                limits = axis_limits(p.ft, key)
+            else:  # the pair law cannot leave a motor out: its limits are those of all 12
+                limits = pair_axis_limits(p.mixing, self._cap_radps)
+            self._axis_limits[key] = limits
+        return limits
 
     def _derive_limits(self) -> None:
         """Each cascade's rate and acceleration limits from what the allocator gives the present
@@ -122,10 +137,7 @@ class Pilot:
         # pair law's yaw limit (the ft start spins give more: 0.0078 against 0.0065 N m; with
         # failed motors no more than the failed set's best).
         _, _, tz_brake = pair_axis_limits(p.mixing, self._cap_radps)
-        if p.ft is not None:
-            fz_up, fz_down, tz = axis_limits(p.ft, self.failed)
-        else:  # the pair law cannot leave a motor out: its limits are those of all 12
-            fz_up, fz_down, tz = pair_axis_limits(p.mixing, self._cap_radps)
+        fz_up, fz_down, tz = self.axis_limits(self.failed)
         self._heave_limits = (fz_up, fz_down)
         self._limit_depth(fz_up, fz_down)
         # (A turn brakes mostly on the drag, and on authority_margin of that torque: the half
