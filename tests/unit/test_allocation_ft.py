@@ -1,5 +1,6 @@
 """Fault-tolerant allocation over the 12 motors (docs/model.md 3-4, control/allocation_ft.py)."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -358,3 +359,20 @@ def test_the_steady_tick_solves_as_the_full_newton_solve() -> None:
         warm_ticks += result.iterations == 1 and state.warm is not None
         state = result.state
     assert warm_ticks > 250, f"want the warm path in the steady state, got {warm_ticks} of 300"
+
+
+def test_results_are_their_dataclasses() -> None:
+    """The per-tick result and state (made without their dataclass __init__, for speed) have
+    exactly their dataclass's fields, stay frozen and work with dataclasses.replace."""
+    state = SpinState.initial()
+    for layers in ([np.array([0.0, 0.0, 0.0, 0.02])], [(0.001, 0.01, 0.0, 0.0)] * 3):
+        for _ in range(3):
+            result = allocate_ft(MODEL, layers, state)
+            state = result.state
+            for obj, cls in ((result, FtAllocation), (state, SpinState)):
+                assert type(obj) is cls
+                assert list(vars(obj)) == [f.name for f in dataclasses.fields(cls)]
+                with pytest.raises(dataclasses.FrozenInstanceError):
+                    obj.spins = np.ones(12)  # type: ignore[misc]
+            again = dataclasses.replace(state)
+            assert again.streak == state.streak and again.cache is state.cache

@@ -68,6 +68,7 @@ import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple, TypeVar
 
 import numpy as np
 
@@ -206,6 +207,18 @@ class _Zonotope:
     # (module doc); made once per spin pattern so a tick's reversal check is a row pick.
     turn_gain: np.ndarray
     per_room: np.ndarray  # (4, F): (normals / room).T, what _grant's common case multiplies by
+    bounds: tuple[float, ...]  # (12,) b_i as plain floats, for the per-motor checks of a tick
+    turn_best: list[float]  # (F,) the largest of each facet's turn_gain row (_candidates)
+    spin_cap: np.ndarray  # (12,) sigma_i w_cap: speed = x * spin_cap
+
+
+class _Warm(NamedTuple):
+    """The last tick's speed solution, what the next tick's one-step solve (_solve_warm) needs."""
+
+    a: np.ndarray  # the columns it was solved with (compared by identity)
+    free: tuple[bool, ...]  # (12,) the free motors, 0 <= s_i < b_i
+    jinv: np.ndarray  # (4, 4) (A_F A_F^T + mu I)^-1
+    ax: np.ndarray  # (4,) A x
 
 
 @dataclass(frozen=True)
@@ -220,7 +233,7 @@ class SpinState:
     streak: tuple[int, ...]  # per motor, >= 0: ticks in a row its reversal won; < 0: holding
     prices: np.ndarray  # (4,) last dual prices lambda: where the next speed solve starts
     cache: _Zonotope | None = None
-    warm: tuple[np.ndarray, bytes, np.ndarray, np.ndarray] | None = None  # see _solve_warm
+    warm: _Warm | None = None
 
     @classmethod
     def initial(cls, spins: np.ndarray | None = None) -> SpinState:
@@ -296,7 +309,20 @@ def _zonotope(model: FtModel, spins: np.ndarray, bound: np.ndarray) -> _Zonotope
     turn_gain = np.maximum(turned, 0.0) - np.maximum(now, 0.0)
     room = _room(support[keep])
     per_room = np.ascontiguousarray((normals / room[:, None]).T)
-    return _Zonotope(spins, bound, a, normals, support[keep], room, yaw_twice, turn_gain, per_room)
+    return _Zonotope(
+        spins,
+        bound,
+        a,
+        normals,
+        support[keep],
+        room,
+        yaw_twice,
+        turn_gain,
+        per_room,
+        tuple(bound.tolist()),
+        turn_gain.max(axis=1).tolist(),
+        spins * model.cap_radps,
+    )
 
 
 def _room(support: np.ndarray) -> np.ndarray:
@@ -373,16 +399,26 @@ def _grant(
         return np.zeros(0), math.inf, np.zeros(support.shape), 0.0
     if per_room is None:
         per_room = (normals / room[:, None]).T
-    ratio = steps.cumsum(0) @ per_room  # (L, F): c.(d_1 + ... + d_L) / room
-    over = [float(row[row.argmax()]) for row in ratio]
+    # (L, F): c.(d_1 + ... + d_L) / room. ndarray.dot and add.accumulate do what @ and cumsum do
+    # (the same BLAS call, the same adds), for less call overhead at this size.
+    ratio = np.add.accumulate(steps).dot(per_room)
+    # over: each row's largest. One argmax over all L x F ratios first: if that is at most 1 (it
+    # would find a NaN), no row is over and the rows need not be looked at one by one.
+    # (.item: the element as a float in one call.)
+    flat = int(ratio.argmax())
+    peak = ratio.item(flat)
+    over = [peak] if peak <= 1.0 else [float(row[row.argmax()]) for row in ratio]
     if max(over) <= 1.0:
         last = ratio[-1]  # q of the reach, but for facets the wrench does not reach (used ~ 0)
-        k = last.argmax()
-        top = float(last[k])
-        if top * room[k] > 1e-12:
-            return np.array([1.0] * len(over)), 1.0 / top, last, top
+        # If the first largest of all is in the last row (as usual: the whole demand reaches
+        # furthest), it is the last row's first largest too: no second argmax.
+        start = (ratio.shape[0] - 1) * ratio.shape[1]
+        k = flat - start if flat >= start else int(last.argmax())
+        top = last.item(k)
+        if top * room.item(k) > 1e-12:
+            return _ones(len(steps)), 1.0 / top, last, top
         used = normals @ steps.sum(0)
-        scales = np.array([1.0] * len(over))
+        scales = np.array([1.0] * len(steps))
         limiting, limiting_top = None, 0.0
     else:
         scales = np.array([1.0] * len(over))  # np.ones costs more at this size
@@ -406,6 +442,22 @@ def _grant(
     top = float(q[q.argmax()])
     reach = 1.0 / top if top > 0.0 else math.inf
     return (scales, reach, q, top) if limiting is None else (scales, reach, limiting, limiting_top)
+
+
+_NO_STREAK = (0,) * N_MOTORS
+_ONES: dict[int, np.ndarray] = {}
+
+
+def _ones(n: int) -> np.ndarray:
+    """Shares all 1 for n layers: one read-only array per n (making one costs more than the
+    lookup at this size), so a caller must not change _grant's shares in place."""
+    ones = _ONES.get(n)
+    if ones is None:
+        ones = np.ones(n)
+        ones.flags.writeable = False
+        if n < 64:
+            _ONES[n] = ones
+    return ones
 
 
 def _wins(
@@ -510,6 +562,12 @@ def allocate_ft(
 
     failed_motors: 1-based motor numbers held at zero speed. A layer that is not finite gets
     share 0. Returns the speeds, the shares, the achieved and unallocated wrench and the next state.
+
+    Cost per tick (hw_sim/bench_allocation.py): a numpy operation on arrays this small costs
+    about a microsecond whatever it does, so the steady tick keeps to few of them. The matrix
+    products (the sums whose rounding numpy's BLAS decides) stay in numpy, the same products as
+    ever, so the results are the same to the last bit; element-wise steps on 12-vectors (the
+    reversal's motor checks, the speed solve's clip, the speeds) are plain floats.
     """
     p = params or _DEFAULT_PARAMS
     bound = _bound(tuple(failed_motors)) if len(failed_motors) else _ALL_LIVE
@@ -538,17 +596,11 @@ def allocate_ft(
     # most. A tick that had to build its facets afresh tries none (so no tick pays for both).
     cache: _Zonotope | None = z
     old_streak = state.streak
-    streak = [n + 1 if n < 0 else 0 for n in old_streak]
+    streak = (
+        [0] * N_MOTORS if old_streak == _NO_STREAK else [n + 1 if n < 0 else 0 for n in old_streak]
+    )
     if not rebuilt and top * p.reach_below >= 1.0:
-        limits = z.turn_gain[q >= top * (1.0 - 1e-9)]  # mostly one facet: no reduction then
-        gain = (limits[0] if limits.shape[0] == 1 else limits.min(0)).tolist()
-        slow, margin = p.reverse_below * model.cap_radps, p.margin
-        last = state.speeds_radps.tolist()
-        candidates = [
-            i
-            for i, g in enumerate(gain)
-            if g > margin and old_streak[i] >= 0 and abs(last[i]) <= slow and bound[i] > 0.0
-        ]
+        candidates, gain = _candidates(z, q, top, old_streak, state.speeds_radps, model, p)
         if candidates:
             scoring = [i for i in candidates if old_streak[i] > 0]
             i = scoring[0] if scoring else max(candidates, key=lambda j: (gain[j], -j))
@@ -563,33 +615,95 @@ def allocate_ft(
             else:
                 streak[i] = -p.retry_ticks
     if finite is not None:
-        scales[~finite] = 0.0
+        scales = np.where(finite, scales, 0.0)  # (not in place: _grant's may be shared)
 
-    target = scales @ steps
+    target = scales.dot(steps)  # ndarray.dot: what @ does, for less call overhead (see _grant)
     prev = state.warm
-    warm = _solve_warm(a, bound, target, state.prices, prev)
-    if warm is None or prev is None:
+    warm = None
+    if prev is not None and prev.a is a and a is z.a:  # same columns, so z.bounds is b
+        warm = _solve_warm(a, z.bounds, target, state.prices, prev)
+    if warm is None:
         lam, x, iterations = _solve(a, bound, target, state.prices)
         s = lam @ a
         free = (s >= 0.0) & (s < bound)
         jac = (a * free) @ a.T + _MU * np.eye(4)
         ax = a @ x
-        next_warm = (a, free.tobytes(), np.linalg.inv(jac), ax)
+        next_warm = _Warm(a, tuple(free.tolist()), np.linalg.inv(jac), ax)
     else:
         lam, x, ax = warm
         iterations = 1
-        next_warm = (a, prev[1], prev[2], ax)
-    speeds = spins * x * model.cap_radps + 0.0  # + 0.0: no -0.0 for a motor at rest
+        assert prev is not None
+        next_warm = _Warm(a, prev.free, prev.jinv, ax)
+    # sigma x w_cap; + 0.0: no -0.0 for a motor at rest. x * (sigma w_cap) is (sigma x) w_cap to
+    # the bit (sigma = +-1), one product fewer in the steady tick.
+    speeds = x * (z.spin_cap if spins is z.spins else spins * model.cap_radps) + 0.0
     achieved = model.row_scale * ax
-    return FtAllocation(
+    return _fields(
+        FtAllocation,
         speeds_radps=speeds,
         spins=spins,
         scales=tuple(scales.tolist()),
         wrench=achieved,
-        unallocated=sum(demands[1:], demands[0]) - achieved,  # row adds: no reduction
+        unallocated=np.add.reduce(demands, axis=0) - achieved,  # row by row, as sum() adds them
         iterations=iterations,
-        state=SpinState(spins, speeds, tuple(streak), lam, cache, next_warm),
+        state=_fields(
+            SpinState,
+            spins=spins,
+            speeds_radps=speeds,
+            streak=tuple(streak),
+            prices=lam,
+            cache=cache,
+            warm=next_warm,
+        ),
     )
+
+
+def _candidates(
+    z: _Zonotope,
+    q: np.ndarray,
+    top: float,
+    streak: tuple[int, ...],
+    speeds_radps: np.ndarray,
+    model: FtModel,
+    p: SpinParams,
+) -> tuple[list[int], list[float]]:
+    """The motors a reversal may be tried on, in order, and each motor's gain: how far reversing
+    it moves out the facets that limit (those where q is within rounding of its largest, top):
+    slow (last speed at most reverse_below of the cap), live, not holding, and gain > margin.
+    Cheapest tests first, each necessary for the next, on plain floats: on one limiting facet
+    (where q is top) some motor's gain (which the gain on all of them cannot exceed) beats the
+    margin; some motor passes its own conditions; one such motor's gain on that facet beats it.
+    Only then are all the limiting facets found. gain is empty when none passes."""
+    k = q.argmax()  # a facet where q is top (_grant)
+    if z.turn_best[k] <= p.margin:  # no motor moves this limiting facet out enough
+        return [], []
+    slow = p.reverse_below * model.cap_radps
+    ready = [
+        i
+        for i, (n, v, b) in enumerate(zip(streak, speeds_radps.tolist(), z.bounds))
+        if n >= 0 and abs(v) <= slow and b > 0.0
+    ]
+    if not ready:
+        return [], []
+    one = z.turn_gain[k].tolist()
+    if not any(one[i] > p.margin for i in ready):
+        return [], []
+    limits = z.turn_gain[q >= top * (1.0 - 1e-9)]  # mostly one facet: no reduction then
+    gain = (limits[0] if limits.shape[0] == 1 else limits.min(0)).tolist()
+    return [i for i in ready if gain[i] > p.margin], gain
+
+
+_D = TypeVar("_D")
+
+
+def _fields(cls: type[_D], **fields: object) -> _D:
+    """cls(**fields) for the frozen dataclasses made every tick (FtAllocation, SpinState): their
+    own __init__ sets each field through object.__setattr__ (some 0.3 us a field here), so the
+    fields go into the new instance's __dict__ at once instead; the object is the same
+    (test_allocation_ft checks it against the dataclass's own)."""
+    instance = object.__new__(cls)
+    instance.__dict__.update(fields)
+    return instance
 
 
 _BOUNDS: dict[tuple[int, ...], np.ndarray] = {}
@@ -611,29 +725,29 @@ def _bound(failed_motors: tuple[int, ...]) -> np.ndarray:
 
 def _solve_warm(
     a: np.ndarray,
-    bound: np.ndarray,
+    bounds: tuple[float, ...],
     target: np.ndarray,
     lam: np.ndarray,
-    warm: tuple[np.ndarray, bytes, np.ndarray, np.ndarray] | None,
+    warm: _Warm,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """The steady tick's speed solve: one Newton step with the last tick's inverse Jacobian.
 
-    warm = (A, free set, (A_F A_F^T + mu I)^-1, A x) of the last tick's solution. If the columns
-    are the same and the step ends with the same motors free, the whole step stayed in one piece
-    of the piecewise quadratic dual (each s_i is linear along it, each piece an interval), where
-    one Newton step is exact: it is what _solve would do from lam, without building and factoring
-    the Jacobian again. Returns (lam, x, A x), or None when that does not hold (then _solve)."""
-    if warm is None or warm[0] is not a:
+    warm holds the last tick's solution, solved with these columns a (bounds: b). If the step
+    ends with the same motors free, the whole step stayed in one piece of the piecewise quadratic
+    dual (each s_i is linear along it, each piece an interval), where one Newton step is exact:
+    it is what _solve would do from lam, without building and factoring the Jacobian again.
+    The products in numpy, the 12 motors' free test and clip x = clip(s, 0, b) on plain floats.
+    Returns (lam, x, A x), or None when that does not hold (then _solve)."""
+    lam = lam + warm.jinv.dot(target - warm.ax)  # .dot: what @ does, cheaper (see _grant)
+    s = lam.dot(a).tolist()
+    free = warm.free
+    if tuple([0.0 <= si < bi for si, bi in zip(s, bounds)]) != free:
         return None
-    _, free, jinv, ax = warm
-    lam = lam + jinv @ (target - ax)
-    s = lam @ a
-    if ((s >= 0.0) & (s < bound)).tobytes() != free:
-        return None
-    x = np.minimum(np.maximum(s, 0.0), bound)
-    ax = a @ x
+    # x = clip(s, 0, b): s for a free motor, else the end of [0, b] that s is past.
+    x = np.array([si if f else (0.0 if si < 0.0 else bi) for si, f, bi in zip(s, free, bounds)])
+    ax = a.dot(x)
     grad = target - ax
-    if float(grad @ grad) > _GRAD_TOL * _GRAD_TOL:
+    if float(grad.dot(grad)) > _GRAD_TOL * _GRAD_TOL:
         return None
     return lam, x, ax
 
@@ -647,7 +761,9 @@ def motor_speeds(speeds_radps: np.ndarray, cap_radps: float, curve: ThrustCurve)
     speeds = np.asarray(speeds_radps, dtype=float)
     if curve == "linear":
         return speeds.copy()
-    return np.sign(speeds) * np.sqrt(np.abs(speeds) * cap_radps)
+    # copysign: sign(omega) sqrt(|omega| w_cap) to the bit in one operation fewer than sign() *
+    # (but for a -0.0 speed, which stays -0.0; the allocator never returns one).
+    return np.copysign(np.sqrt(np.abs(speeds) * cap_radps), speeds)
 
 
 def can_hold(
