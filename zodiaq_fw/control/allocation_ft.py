@@ -64,6 +64,7 @@ The time per tick is measured by hw_sim/bench_allocation.py (a benchmark, not a 
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from collections.abc import Sequence
@@ -155,6 +156,11 @@ class FtModel:
             cap_radps, row_scale, thrust, spin_yaw, triples, normals0, normals_spin, with_motor
         )
 
+    @functools.cached_property
+    def scale_rows(self) -> dict[int, np.ndarray]:
+        """row_scale repeated for L layers, (L, 4) per L (filled by _normalised)."""
+        return {}
+
     def columns(self, spins: np.ndarray) -> np.ndarray:
         """A (4, 12), normalised, for the given spins."""
         a = self.thrust_cols.copy()
@@ -190,6 +196,10 @@ class SpinParams:
 _DEFAULT_PARAMS = SpinParams()
 _ALL_LIVE = np.ones(N_MOTORS)
 _ALL_LIVE.flags.writeable = False
+# 0.0 for each motor: an array operand of the same shape costs numpy less than the scalar 0.0
+# (which it converts and broadcasts each call), for the same result.
+_ZERO = np.zeros(N_MOTORS)
+_ZERO.flags.writeable = False
 
 
 @dataclass(frozen=True)
@@ -563,16 +573,16 @@ def allocate_ft(
     failed_motors: 1-based motor numbers held at zero speed. A layer that is not finite gets
     share 0. Returns the speeds, the shares, the achieved and unallocated wrench and the next state.
 
-    Cost per tick (hw_sim/bench_allocation.py): a numpy operation on arrays this small costs
-    about a microsecond whatever it does, so the steady tick keeps to few of them. The matrix
-    products (the sums whose rounding numpy's BLAS decides) stay in numpy, the same products as
-    ever, so the results are the same to the last bit; element-wise steps on 12-vectors (the
-    reversal's motor checks, the speed solve's clip, the speeds) are plain floats.
+    Cost per tick (hw_sim/bench_allocation.py): a numpy call on arrays this small costs about a
+    microsecond whatever it does, so the steady tick (same spins and failed set as the last, no
+    layer cut, the same motors free) keeps to about 30 of them. The same products are made as
+    always, in numpy (whose BLAS decides how they round), so the results are the same to the
+    bit; the tests per motor (reversal candidates, the free set) are on plain floats.
     """
     p = params or _DEFAULT_PARAMS
     bound = _bound(tuple(failed_motors)) if len(failed_motors) else _ALL_LIVE
     demands = np.array(layers, dtype=float).reshape(-1, 4)
-    steps = demands / model.row_scale
+    steps = _normalised(model, demands)
     finite = None
     total = sum(steps.ravel().tolist())  # plain floats: a numpy reduction costs more here
     if total - total != 0.0:  # an inf or a NaN somewhere
@@ -621,7 +631,7 @@ def allocate_ft(
     prev = state.warm
     warm = None
     if prev is not None and prev.a is a and a is z.a:  # same columns, so z.bounds is b
-        warm = _solve_warm(a, z.bounds, target, state.prices, prev)
+        warm = _solve_warm(a, bound, z.bounds, target, state.prices, prev)
     if warm is None:
         lam, x, iterations = _solve(a, bound, target, state.prices)
         s = lam @ a
@@ -635,8 +645,8 @@ def allocate_ft(
         assert prev is not None
         next_warm = _Warm(a, prev.free, prev.jinv, ax)
     # sigma x w_cap; + 0.0: no -0.0 for a motor at rest. x * (sigma w_cap) is (sigma x) w_cap to
-    # the bit (sigma = +-1), one product fewer in the steady tick.
-    speeds = x * (z.spin_cap if spins is z.spins else spins * model.cap_radps) + 0.0
+    # the bit (sigma = +-1), one product fewer in the steady tick. (_ZERO: see its comment.)
+    speeds = x * (z.spin_cap if spins is z.spins else spins * model.cap_radps) + _ZERO
     achieved = model.row_scale * ax
     return _fields(
         FtAllocation,
@@ -644,7 +654,7 @@ def allocate_ft(
         spins=spins,
         scales=tuple(scales.tolist()),
         wrench=achieved,
-        unallocated=np.add.reduce(demands, axis=0) - achieved,  # row by row, as sum() adds them
+        unallocated=_total(demands) - achieved,
         iterations=iterations,
         state=_fields(
             SpinState,
@@ -656,6 +666,30 @@ def allocate_ft(
             warm=next_warm,
         ),
     )
+
+
+def _normalised(model: FtModel, demands: np.ndarray) -> np.ndarray:
+    """demands / row_scale, (L, 4): divided by row_scale repeated L times, kept per L, as numpy
+    broadcasting (L, 4) / (4,) costs three times the division itself at this size."""
+    n = demands.shape[0]
+    rows = model.scale_rows.get(n)
+    if rows is None:
+        rows = np.tile(model.row_scale, (n, 1))
+        if n < 64:
+            model.scale_rows[n] = rows
+    return demands / rows
+
+
+def _total(rows: np.ndarray) -> np.ndarray:
+    """The layers' total (L, 4) -> (4,), row after row as sum(rows[1:], rows[0]) adds them, on
+    plain floats (a numpy reduction, or those row adds, costs more here at L = 3)."""
+    if not rows.shape[0]:
+        return np.zeros(4)
+    first, *rest = rows.tolist()
+    t0, t1, t2, t3 = first
+    for d0, d1, d2, d3 in rest:
+        t0, t1, t2, t3 = t0 + d0, t1 + d1, t2 + d2, t3 + d3
+    return np.array([t0, t1, t2, t3])
 
 
 def _candidates(
@@ -699,8 +733,8 @@ _D = TypeVar("_D")
 def _fields(cls: type[_D], **fields: object) -> _D:
     """cls(**fields) for the frozen dataclasses made every tick (FtAllocation, SpinState): their
     own __init__ sets each field through object.__setattr__ (some 0.3 us a field here), so the
-    fields go into the new instance's __dict__ at once instead; the object is the same
-    (test_allocation_ft checks it against the dataclass's own)."""
+    fields go into the new instance's __dict__ at once instead, which makes the same object
+    (test_results_are_their_dataclasses)."""
     instance = object.__new__(cls)
     instance.__dict__.update(fields)
     return instance
@@ -725,6 +759,7 @@ def _bound(failed_motors: tuple[int, ...]) -> np.ndarray:
 
 def _solve_warm(
     a: np.ndarray,
+    bound: np.ndarray,
     bounds: tuple[float, ...],
     target: np.ndarray,
     lam: np.ndarray,
@@ -732,19 +767,18 @@ def _solve_warm(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """The steady tick's speed solve: one Newton step with the last tick's inverse Jacobian.
 
-    warm holds the last tick's solution, solved with these columns a (bounds: b). If the step
+    warm holds the last tick's solution, solved with these columns a (bound: b). If the step
     ends with the same motors free, the whole step stayed in one piece of the piecewise quadratic
     dual (each s_i is linear along it, each piece an interval), where one Newton step is exact:
     it is what _solve would do from lam, without building and factoring the Jacobian again.
-    The products in numpy, the 12 motors' free test and clip x = clip(s, 0, b) on plain floats.
+    The products and the clip x = clip(s, 0, b) in numpy, the 12 motors' free test on plain
+    floats (bounds: b as floats).
     Returns (lam, x, A x), or None when that does not hold (then _solve)."""
     lam = lam + warm.jinv.dot(target - warm.ax)  # .dot: what @ does, cheaper (see _grant)
-    s = lam.dot(a).tolist()
-    free = warm.free
-    if tuple([0.0 <= si < bi for si, bi in zip(s, bounds)]) != free:
+    s = lam.dot(a)
+    if tuple([0.0 <= si < bi for si, bi in zip(s.tolist(), bounds)]) != warm.free:
         return None
-    # x = clip(s, 0, b): s for a free motor, else the end of [0, b] that s is past.
-    x = np.array([si if f else (0.0 if si < 0.0 else bi) for si, f, bi in zip(s, free, bounds)])
+    x = np.minimum(np.maximum(s, _ZERO), bound)
     ax = a.dot(x)
     grad = target - ax
     if float(grad.dot(grad)) > _GRAD_TOL * _GRAD_TOL:
