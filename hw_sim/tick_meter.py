@@ -23,6 +23,10 @@ the robot that round trip is a hop to the bus thread (zodiaq_fw/hal.py ThreadBus
 cost to the loop is not the simulator's: it is counted as thread hops (calls through
 platform.worker), and the benchmark measures what one costs on this machine.
 
+The file worker (platform.file_worker: telemetry flushes, state files) is a thread of its own on
+the robot, so the loop does not wait on the card: its jobs are counted as thread hops and their
+time is kept apart (file_s), not in the firmware's figure.
+
 Ticks are calls of the tick observer (every control tick of every metered daemon).
 """
 
@@ -114,6 +118,30 @@ class _CountingWorker:
         self._inner.close()
 
 
+class _FileThread:
+    """platform.file_worker: its calls counted as thread hops, its jobs' time as file_s."""
+
+    def __init__(self, inner: BusWorker, meter: TickMeter) -> None:
+        self._inner = inner
+        self._meter = meter
+
+    async def call(self, fn: Callable[..., T], *args: Any) -> T:
+        meter = self._meter
+        meter.hops += 1
+
+        def job(*job_args: Any) -> T:
+            start = perf_counter()
+            try:
+                return fn(*job_args)
+            finally:
+                meter.file_s += perf_counter() - start
+
+        return await self._inner.call(meter.simulator(job), *args)
+
+    def close(self) -> None:
+        self._inner.close()
+
+
 class TickMeter:
     """Accumulates firmware time, simulator time within it, ticks and thread hops of one run."""
 
@@ -122,6 +150,7 @@ class TickMeter:
         self.simulator_s = 0.0  # in simulator calls made from those steps
         self.ticks = 0
         self.hops = 0
+        self.file_s = 0.0  # in the file worker's jobs (off the loop on the robot)
         self._in_firmware = False
         self._in_simulator = False
         self._simulator_since: float | None = None  # an open simulator stretch of a step
@@ -144,6 +173,7 @@ class TickMeter:
             if not name.startswith("_") and name not in _BUS_LOCK_METHODS:
                 setattr(bus, name, self.simulator(getattr(bus, name)))
         platform.worker = _CountingWorker(platform.worker, self)
+        platform.file_worker = _FileThread(platform.file_worker, self)
         if platform.truth is not None:
             platform.truth = self.simulator(platform.truth)
         if platform.camera is not None:

@@ -271,6 +271,8 @@ class Daemon:
         self._next_mode_check_s = -math.inf
         self._mag_calibrated = cfg.sensors.imu.heading_source != "fusion"
         self._background: set[asyncio.Task[None]] = set()
+        self._flushes: set[asyncio.Task[None]] = set()  # telemetry rows on their way to the card
+        self._loop: asyncio.AbstractEventLoop | None = None
         self._notify = SystemdNotifier()
         self.events: EventLog | None = None
         self.telemetry: TelemetryLog | None = None
@@ -291,7 +293,7 @@ class Daemon:
 
     async def run(self, install_signal_handlers: bool = False) -> int:
         """Run until stopped; returns the process exit code."""
-        loop = asyncio.get_running_loop()
+        loop = self._loop = asyncio.get_running_loop()
         self.run_dir.mkdir(parents=True, exist_ok=True)
         logs = self.cfg.logging
         self._prune_logs()
@@ -306,6 +308,7 @@ class Daemon:
             flush_s=logs.flush_s,
             max_file_bytes=int(logs.max_file_mb * MIB),
             on_rotate=self._log_rotated,
+            hand_off=self._flush_telemetry,
         )
         if install_signal_handlers:
             for sig in STOP_SIGNALS:
@@ -377,6 +380,7 @@ class Daemon:
         for task in [*tasks, *self._background]:
             task.cancel()
         await asyncio.gather(*tasks, *self._background, return_exceptions=True)
+        await asyncio.gather(*self._flushes)  # each catches its errors; none is cancelled
         self.watchdog.close()
         assert self.telemetry is not None and self.events is not None
         if self._killed:
@@ -618,7 +622,28 @@ class Daemon:
             log.warning("deleted old run log %s to keep logging.min_free_mb free", path)
 
     def _log_rotated(self, _part: Path) -> None:
+        # On the file thread when a telemetry flush rotated the log: back to the loop first.
+        assert self._loop is not None
+        self._loop.call_soon_threadsafe(self._spawn_prune)
+
+    def _spawn_prune(self) -> None:
         self._spawn(self._file_io(self._prune_logs))
+
+    def _flush_telemetry(self, rows: bytes) -> None:
+        """Due telemetry rows to the card on the file thread, so that no tick waits on its write
+        and fsync (an SD card's fsync can take tens of ms). The file worker runs jobs in order."""
+        assert self.telemetry is not None
+        task = asyncio.ensure_future(self._write_rows(self.telemetry, rows))
+        self._flushes.add(task)
+        task.add_done_callback(self._flushes.discard)
+
+    async def _write_rows(self, telemetry: TelemetryLog, rows: bytes) -> None:
+        try:
+            await self._file_io(telemetry.append_rows, rows)
+        except OSError as err:  # keep flying; the fault is logged once
+            self._fault("telemetry", f"telemetry log: {err}", level="error")
+        else:
+            self._recovered("telemetry", "telemetry log written again")
 
     def _mark_dive(self) -> None:
         self.state_dir.mkdir(parents=True, exist_ok=True)
@@ -936,22 +961,22 @@ class Daemon:
         addresses = dict(zip(HAT_PARTS, self.motors.bank.hat_addresses))
         return tuple(addresses[p] for p in lost)
 
-    def _health_row(self, now: float) -> dict[str, int | None]:
-        """Per-part health for the telemetry row (control/health.py codes); a sensor is lost
-        once it gave no valid sample for safety.sensor_lost_s (the hull's: ENV_MAX_AGE_S)."""
+    def _health_codes(self, now: float) -> list[int | None]:
+        """Per-part health for the telemetry row in its column order (ms5837, bno055, sht31, the
+        HATs, modem; control/health.py codes); a sensor is lost once it gave no valid sample for
+        safety.sensor_lost_s (the hull's: ENV_MAX_AGE_S)."""
         lost_s = self.cfg.safety.sensor_lost_s
         since = self._ready_s if self._ready_s is not None else now
         e = self.estimator
         env_t = e.env.t_s if e.env is not None else since
         h = self._health
-        row: dict[str, int | None] = {
-            "health_ms5837": h["ms5837"].code(now, now - max(e.depth_valid_s, since) >= lost_s),
-            "health_bno055": h["bno055"].code(now, now - max(e.imu_valid_s, since) >= lost_s),
-            "health_sht31": h["sht31"].code(now, now - env_t > ENV_MAX_AGE_S),
-            **{column: h[part].code(now) for part, column in _HAT_HEALTH_COLUMNS},
-            "health_modem": None if self.link is None else h["modem"].code(now),
-        }
-        return row
+        return [
+            h["ms5837"].code(now, now - max(e.depth_valid_s, since) >= lost_s),
+            h["bno055"].code(now, now - max(e.imu_valid_s, since) >= lost_s),
+            h["sht31"].code(now, now - env_t > ENV_MAX_AGE_S),
+            *[h[part].code(now) for part in HAT_PARTS],
+            None if self.link is None else h["modem"].code(now),
+        ]
 
     def _log_tick(
         self,
@@ -961,55 +986,50 @@ class Daemon:
         out: PilotOutput,
         late_s: float,
     ) -> None:
-        """One telemetry row; thr_* are the commanded throttles, driven_mask what reached the
-        HATs (the driver's cache is NaN where a write failed)."""
+        """One telemetry row (logs.py TELEMETRY_COLUMNS, in that order, then the platform's truth
+        columns); thr_* are the commanded throttles, driven_mask what reached the HATs (the
+        driver's cache is NaN where a write failed)."""
         env = self.estimator.env
         driven = self.motors.last_throttles
         closed_loop = sp.mode in (Mode.HOLD, Mode.SURFACE)
-        row: dict[str, Any] = {
-            "t_s": now,
-            "mode": sp.mode.value,
-            "depth_m": est.depth_m if est and est.depth_ok else None,
-            "depth_sp_m": sp.depth_m if closed_loop else None,
-            "heading_deg": est.heading_deg if est and est.heading_ok else None,
-            "heading_sp_deg": sp.heading_deg if closed_loop and sp.heading_hold else None,
-            "roll_deg": math.degrees(self.estimator.roll_rad),
-            "pitch_deg": math.degrees(self.estimator.pitch_rad),
-            "accel_x_mps2": sp.accel_x_mps2,
-            "accel_y_mps2": sp.accel_y_mps2,
-            "temp_c": env.temp_c if env else None,
-            "rh_pct": env.rh_pct if env else None,
-            "failsafes": self.helm.safety.mask,
-            "fs_action": self.helm.safety.action.name,
+        safety = self.helm.safety
+        values: list[Any] = [
+            now,
+            sp.mode.value,
+            est.depth_m if est and est.depth_ok else None,
+            sp.depth_m if closed_loop else None,
+            est.heading_deg if est and est.heading_ok else None,
+            sp.heading_deg if closed_loop and sp.heading_hold else None,
+            math.degrees(self.estimator.roll_rad),
+            math.degrees(self.estimator.pitch_rad),
+            sp.accel_x_mps2,
+            sp.accel_y_mps2,
+            *out.throttles,
+            env.temp_c if env else None,
+            env.rh_pct if env else None,
+            safety.mask,
+            safety.action.name,
+            *self._health_codes(now),
             # t == t: not NaN (the cache holds NaN where a write failed, else a finite throttle)
-            "driven_mask": sum([bit for bit, t in zip(_MOTOR_BITS, driven) if t == t]),
-            "tick_late_ms": 1000.0 * late_s,
-            "camera_recording": int(self.camera.recording),
-            "failed_mask": self._failed_mask,
-            **self._health_row(now),
-        }
-        row.update(zip(_THROTTLE_COLUMNS, out.throttles))
-        row.update(zip(_WRENCH_COLUMNS, out.wrench))
-        row.update(zip(_UNALLOCATED_COLUMNS, out.unallocated))
-        row.update(zip(_SCALE_COLUMNS, out.scales))
+            sum([bit for bit, t in zip(_MOTOR_BITS, driven) if t == t]),
+            1000.0 * late_s,
+            self._failed_mask,
+            *out.wrench,
+            *out.unallocated,
+            *out.scales,
+            int(self.camera.recording),
+        ]
         if self.platform.truth is not None:
-            row.update(self.platform.truth())
+            truth = self.platform.truth()
+            values += [truth[name] for name in self.platform.truth_columns]
         assert self.telemetry is not None
-        try:
-            self.telemetry.write(now, row)
-        except OSError as err:  # keep flying; the fault is logged once
-            self._fault("telemetry", f"telemetry log: {err}", level="error")
+        row = self.telemetry.write_values(now, values)  # its flushes are _flush_telemetry's
         for observer in self.tick_observers:
             observer(row)
 
 
-# Telemetry names and driven_mask bits of motors 1..12, made once rather than every tick.
-_THROTTLE_COLUMNS = tuple(f"thr_{i}" for i in range(1, N_MOTORS + 1))
+# driven_mask bits of motors 1..12, made once rather than every tick.
 _MOTOR_BITS = tuple(1 << i for i in range(N_MOTORS))
-_HAT_HEALTH_COLUMNS = tuple((part, f"health_{part}") for part in HAT_PARTS)
-_WRENCH_COLUMNS = ("wrench_tz_nm", "wrench_fx_n", "wrench_fy_n", "wrench_fz_n")
-_UNALLOCATED_COLUMNS = ("unalloc_tz_nm", "unalloc_fx_n", "unalloc_fy_n", "unalloc_fz_n")
-_SCALE_COLUMNS = ("scale_depth", "scale_heading", "scale_planar")
 
 
 def _motor_list(motors: frozenset[int] | set[int]) -> str:

@@ -62,6 +62,11 @@ class PairMixingModel:
         """ck2_pinv's rows as floats, for the allocator's per-tick products."""
         return tuple((a, b, c, d) for a, b, c, d in self.ck2_pinv.tolist())
 
+    @functools.cached_property
+    def ck2_rows(self) -> tuple[tuple[float, ...], ...]:
+        """ck2's rows as floats, for the achieved wrench each tick."""
+        return tuple(map(tuple, self.ck2.tolist()))
+
     @classmethod
     def build(
         cls, normals: np.ndarray, k_f: float, k_q: float, cm_offset_m: np.ndarray

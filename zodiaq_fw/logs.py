@@ -26,7 +26,7 @@ import os
 import re
 import shutil
 import weakref
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from datetime import datetime
 from pathlib import Path
 from types import TracebackType
@@ -313,15 +313,37 @@ class _Log:
         self.close()
 
 
+class TelemetryRow(Mapping[str, Any]):
+    """A telemetry row as a read-only mapping over its values in column order."""
+
+    __slots__ = ("_index", "_values")
+
+    def __init__(self, index: Mapping[str, int], values: Sequence[Any]) -> None:
+        self._index = index
+        self._values = values
+
+    def __getitem__(self, key: str) -> Any:
+        return self._values[self._index[key]]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._index)
+
+    def __len__(self) -> int:
+        return len(self._index)
+
+
 class TelemetryLog(_Log):
     """CSV with one row per control tick; header = TELEMETRY_COLUMNS + extra_columns, repeated at
     the top of every part.
 
     Rows are held in memory and written (whole rows, one os.write) then synced every flush_s (s)
-    of the caller's clock, and on close. sync(fd) replaces os.fsync after each flush (e.g. to
-    hand it to a worker thread; rotation and close still fsync inline first, so a deferred sync
-    may meet a closed descriptor). A part is rotated before a flush would take it past
+    of the caller's clock, and on close. sync(fd) replaces os.fsync after each flush (rotation
+    and close still fsync inline first). A part is rotated before a flush would take it past
     max_file_bytes (B); on_rotate(new_part) is called after each rotation (to prune old runs).
+
+    hand_off(rows) takes a due flush's rows instead of writing them, to have them written by
+    append_rows on another thread (the daemon's file thread: a control tick then never waits on
+    the card). The hand-offs must be run in order, and close() only once the last has run.
     """
 
     def __init__(
@@ -333,6 +355,7 @@ class TelemetryLog(_Log):
         max_file_bytes: int = DEFAULT_MAX_FILE_BYTES,
         sync: Sync | None = None,
         on_rotate: Callable[[Path], None] | None = None,
+        hand_off: Callable[[bytes], None] | None = None,
     ) -> None:
         columns = (*TELEMETRY_COLUMNS, *extra_columns)
         duplicates = sorted({name for name in columns if columns.count(name) > 1})
@@ -350,7 +373,9 @@ class TelemetryLog(_Log):
         self._writer = csv.writer(self._row_text, lineterminator="\n")
         self._empty_row = [""] * len(columns)
         self._templates: dict[tuple[tuple[str, ...], tuple[type, ...]], str] = {}
+        self._value_templates: dict[tuple[type, ...], str] = {}  # write_values' per cell types
         self._pending: list[bytes] = []
+        self._hand_off = hand_off
         header = self._csv_line(columns)
         self._adopt(_PartedFile(self._path, header, max_file_bytes, sync, on_rotate), self._pending)
 
@@ -376,16 +401,60 @@ class TelemetryLog(_Log):
 
         Raises ValueError for a key that is not a column, OSError when the flush due now fails
         (its rows are dropped: memory stays bounded while a disk stays full; the next flush is
-        tried flush_s later).
+        tried flush_s later). With a hand_off, the flush and its OSError are append_rows'.
         """
         if self._file.closed:
             raise ValueError(f"telemetry log {self._path} is closed")
         line = self._fast_line(now_s, row)
-        self._pending.append(line if line is not None else self._csv_line(self._cells(now_s, row)))
+        self._add(now_s, line if line is not None else self._csv_line(self._cells(now_s, row)))
+
+    def write_values(self, now_s: float, values: Sequence[Any]) -> TelemetryRow:
+        """Append one row given as the value of every column in column order (t_s first, the
+        flush clock now_s); None is an empty cell, as in write(). The control tick's way: no
+        mapping built, one %-format per sequence of cell types. Returns the row as a mapping.
+
+        Raises ValueError for a wrong number of values, OSError as write() does.
+        """
+        if self._file.closed:
+            raise ValueError(f"telemetry log {self._path} is closed")
+        if len(values) != len(self._columns):
+            raise ValueError(
+                f"telemetry log {self._path}: {len(values)} values for {len(self._columns)} columns"
+            )
+        kinds = tuple(map(type, values))
+        template = self._value_templates.get(kinds)
+        if template is None:
+            template = self._value_template(kinds)
+        line = None
+        if template is not _NO_TEMPLATE:
+            text = template % tuple(values)
+            # As in _fast_line: NaN, or a string cell csv.writer would quote: cell by cell.
+            if "nan" not in text and text.count(",") == len(values) - 1 and not _QUOTED_CHARS(text):
+                line = f"{text}\n".encode()
+        row = TelemetryRow(self._index, values)
+        if line is None:
+            line = self._csv_line(self._cells(now_s, row))
+        self._add(now_s, line)
+        return row
+
+    def _add(self, now_s: float, line: bytes) -> None:
+        self._pending.append(line)
         self._rows_written += 1
         if self._next_flush_s is None or now_s >= self._next_flush_s:
             self._next_flush_s = now_s + self._flush_s
             self.flush()
+
+    def _value_template(self, kinds: tuple[type, ...]) -> str:
+        specs = [_CELL_SPECS.get(kind) for kind in kinds]
+        if specs[0] in ("f", ".6g", "d"):
+            specs[0] = ".3f"  # t_s, ms resolution
+        if len(self._value_templates) >= _MAX_TEMPLATES or None in specs:
+            template = _NO_TEMPLATE
+        else:
+            # "%.0s" prints nothing: a None value stays in the tuple and gives an empty cell.
+            template = ",".join("%.0s" if spec == "" else f"%{spec}" for spec in specs)
+        self._value_templates[kinds] = template
+        return template
 
     def _fast_line(self, now_s: float, row: Mapping[str, Any]) -> bytes | None:
         """The row as one %-format of the mapping, the format made once per row shape (its keys
@@ -445,11 +514,22 @@ class TelemetryLog(_Log):
         return cells
 
     def flush(self) -> None:
-        """Write the held rows and sync them; on OSError they are dropped and it propagates."""
+        """Write the held rows and sync them, or give them to hand_off; on OSError they are
+        dropped and it propagates."""
         if self._file.closed or not self._pending:
             return
         data = b"".join(self._pending)
         self._pending.clear()
+        if self._hand_off is None:
+            self._file.append(data)
+        else:
+            self._hand_off(data)
+
+    def append_rows(self, data: bytes) -> None:
+        """Write and sync rows that flush() handed off; on OSError they are lost and it
+        propagates (the part still ends at a whole row)."""
+        if self._file.closed:
+            raise OSError(f"telemetry log {self._path} is closed")
         self._file.append(data)
 
 

@@ -157,6 +157,45 @@ def test_sigterm_stops_the_motors_then_flushes_the_log(tmp_path: Path) -> None:
     assert os.path.exists(summary["log"])
 
 
+def test_a_full_card_loses_telemetry_rows_not_the_dive(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The card fills for ten flushes (the file thread's writes fail with ENOSPC): the robot keeps
+    holding, the fault is logged once and its end once, and the rows before and after are whole."""
+    import errno
+
+    from zodiaq_fw.logs import TelemetryLog, read_telemetry
+
+    flushes = {"n": 0}
+    append = TelemetryLog.append_rows
+
+    def filling(self: TelemetryLog, data: bytes) -> None:
+        flushes["n"] += 1
+        if 20 <= flushes["n"] < 30:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        append(self, data)
+
+    monkeypatch.setattr(TelemetryLog, "append_rows", filling)
+    scn = tmp_path / "full-card.yaml"
+    scn.write_text(
+        "name: full-card\nduration_s: 60\nstart: {depth_m: 1.0, heading_deg: 0}\n"
+        "commands:\n  - {at_s: 0, cmd: hold}\n"
+    )
+    s = run_scenario(load_scenario(str(scn)), log_dir=tmp_path)
+    events = [
+        json.loads(x)
+        for x in (tmp_path / "full-card-seed1" / "events.jsonl").read_text().splitlines()
+    ]
+    about = [e for e in events if e.get("part") == "telemetry"]
+    assert [e["kind"] for e in about] == ["fault", "recovered"], f"got {about}"
+    assert "No space left" in about[0]["msg"]
+    log = read_telemetry(s["log"])
+    t = np.asarray(log["t_s"])
+    gaps = np.diff(t)[np.diff(t) > 0.5]
+    assert len(gaps) == 1 and 9.0 < gaps[0] < 11.0, f"want one gap of ~10 s, got {gaps}"
+    assert s["failsafes"] == [] and s["depth_err_max_m"] < 0.03, f"got {s}"
+
+
 def test_summary_of_a_run_stopped_before_its_first_tick(tmp_path: Path) -> None:
     from hw_sim.summary import Records, summarize
 

@@ -137,6 +137,50 @@ def test_rows_of_a_known_shape_are_formatted_as_cell_by_cell(
     assert got == want, f"first difference: {next(p for p in zip(got, want) if p[0] != p[1])}"
 
 
+def test_rows_given_as_values_are_written_as_the_same_rows_given_as_mappings(
+    tmp_path: Path,
+) -> None:
+    """write_values (the control tick's path: every column's value in order) writes what write()
+    writes, formats of its own and the cell-by-cell fallback (NaN, quoting) included."""
+    by_values, by_rows = tmp_path / "values.csv", tmp_path / "rows.csv"
+    with TelemetryLog(by_values) as log:
+        index = {name: i for i, name in enumerate(log.columns)}
+        for k, row in enumerate(_mixed_rows()):
+            values: list[Any] = [None] * len(log.columns)
+            for name, value in row.items():
+                values[index[name]] = value
+            got_row = log.write_values(100.0 + k, values)
+            assert dict(got_row) == dict(zip(log.columns, values)), f"row {k} as a mapping"
+        made = [t for t in log._value_templates.values() if t]
+        assert len(made) >= 5, f"the fast path made only {len(made)} formats"
+        with pytest.raises(ValueError, match="values for"):
+            log.write_values(200.0, [1.0])
+        assert log.rows_written == 40, "a rejected row is not counted"
+    with TelemetryLog(by_rows) as log:
+        for k, row in enumerate(_mixed_rows()):
+            log.write(100.0 + k, row)
+    got, want = _disk_lines(by_values), _disk_lines(by_rows)
+    assert len(want) == 41 and '"a, b"' in want[3], f"got {want[:6]}"
+    assert got == want, f"first difference: {next(p for p in zip(got, want) if p[0] != p[1])}"
+
+
+def test_handed_off_rows_reach_the_disk_where_they_are_written(tmp_path: Path) -> None:
+    """With a hand_off, a due flush gives its rows away; append_rows writes and syncs them."""
+    path = tmp_path / "t.csv"
+    handed: list[bytes] = []
+    log = TelemetryLog(path, flush_s=1.0, hand_off=handed.append)
+    for now_s in (0.0, 0.5, 1.0, 1.5):
+        log.write(now_s, {"depth_m": now_s})
+    assert len(handed) == 2 and len(_disk_lines(path)) == 1, "handed off, nothing written"
+    for rows in handed:
+        log.append_rows(rows)
+    assert [line.split(",")[2] for line in _disk_lines(path)[1:]] == ["0", "0.5", "1"]
+    log.close()  # the row of 1.5 s, still held: written by close itself
+    assert len(_disk_lines(path)) == 5, f"got {_disk_lines(path)}"
+    with pytest.raises(OSError, match="closed"):
+        log.append_rows(handed[0])
+
+
 def test_t_s_in_the_row_overrides_now_s(tmp_path: Path) -> None:
     path = tmp_path / "t.csv"
     with TelemetryLog(path) as log:

@@ -36,12 +36,12 @@ class Allocation:
     model: PairMixingModel = field(repr=False, compare=False)
 
     @property
-    def wrench(self) -> np.ndarray:
-        """Achieved [tau_z, Fx, Fy, Fz] (N m, N; body frame, about the CM) per the model: CK2 Omega.
-
-        On demand: the pilot does not need it each tick.
-        """
-        return self.model.ck2 @ np.array(self.pair_inputs_radps)
+    def wrench(self) -> tuple[float, float, float, float]:
+        """Achieved [tau_z, Fx, Fy, Fz] (N m, N; body frame, about the CM) per the model: CK2 Omega,
+        on plain floats (numpy's per-call cost exceeds a 4x6 product)."""
+        omega = self.pair_inputs_radps
+        tz, fx, fy, fz = [sum([c * o for c, o in zip(row, omega)]) for row in self.model.ck2_rows]
+        return tz, fx, fy, fz
 
 
 def _feasible_share(base: Sequence[float], step: Sequence[float], limit: float) -> float:
@@ -83,6 +83,13 @@ def allocate(
 def pair_inputs_to_speeds(
     pair_inputs_radps: Sequence[float], cap_radps: float, curve: ThrustCurve
 ) -> np.ndarray:
+    """pair_speeds as an array."""
+    return np.array(pair_speeds(pair_inputs_radps, cap_radps, curve))
+
+
+def pair_speeds(
+    pair_inputs_radps: Sequence[float], cap_radps: float, curve: ThrustCurve
+) -> list[float]:
     """Signed speeds of the 12 motors (rad/s): one motor per pair, spin sign s_k (model.md 4).
 
     With a quadratic thrust curve matched to the linear model at the cap speed (f = k_f w_cap
@@ -96,7 +103,7 @@ def pair_inputs_to_speeds(
             magnitude = math.sqrt(magnitude * cap_radps)
         motor = 2 * k if value >= 0.0 else 2 * k + 1
         speeds[motor] = _SPIN_SIGNS[k] * magnitude
-    return np.array(speeds)
+    return speeds
 
 
 def pair_axis_limits(model: PairMixingModel, limit_radps: float) -> tuple[float, float, float]:

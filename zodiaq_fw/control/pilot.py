@@ -18,7 +18,7 @@ from zodiaq_fw.control.allocation import (
     ThrustCurve,
     allocate,
     pair_axis_limits,
-    pair_inputs_to_speeds,
+    pair_speeds,
 )
 from zodiaq_fw.control.allocation_ft import (
     FtModel,
@@ -280,10 +280,10 @@ class Pilot:
             scales = result.scales
         else:
             pair = allocate(p.mixing, layers, cap)
-            speeds = pair_inputs_to_speeds(pair.pair_inputs_radps, cap, p.thrust_curve).tolist()
+            speeds = pair_speeds(pair.pair_inputs_radps, cap, p.thrust_curve)
             for motor in self.failed:
                 speeds[motor - 1] = 0.0
-            tz, fx, fy, fz = pair.wrench.tolist()
+            tz, fx, fy, fz = pair.wrench
             scales = pair.scales
         omega_max = p.omega_max_radps
         return tuple([s / omega_max for s in speeds]), scales, (tz, fx, fy, fz)
