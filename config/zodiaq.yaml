@@ -29,7 +29,7 @@ motors:                         # model.md 3 (per-flagellum model), hardware.md 
   normals: rule                 # dodecahedron face normals of model.md 2; or a list of 12 [x, y, z]
   writer: direct                # direct: write only the PCA9685 registers that change; or motorkit
   failed: []                    # motors known failed at start-up, left out (also: motor N failed)
-  calibration_file: /var/lib/zodiaq/motors.json  # `calibrate motors` keeps polarity fixes and gains
+  calibration_file: /var/lib/zodiaq/motors.json  # `calibrate motors` keeps polarity fixes, gains, stray fields
   # Default map (hardware.md 1): motor i on HAT 0x60 + (i-1)//4, MotorKit channel (i-1)%4 + 1.
   # polarity -1 where the wiring reverses a motor (found with the motor test tool).
   wiring:

@@ -116,7 +116,8 @@ class PlantParams:
     r_G in B; current_mps is the water velocity in W; failed_motors lists 1-based motors that
     neither turn nor push; motor_polarity is the wiring sign (-1: the motor spins against its
     throttle). floor_* shape the stiff floor contact. depth_noise_m, heading_noise_deg,
-    mag_hard_iron_ut and mag_soft_iron are not used by the physics: the sensor models read them.
+    mag_hard_iron_ut, mag_soft_iron and mag_motor_ut are not used by the physics: the sensor
+    models read them.
     """
 
     mass_kg: float = 10.75
@@ -163,6 +164,9 @@ class PlantParams:
     # really pushes along (outward unit vectors in B; the design's face normals by default).
     motor_gains: tuple[float, ...] = (1.0,) * MOTOR_COUNT
     motor_axes_b: tuple[tuple[float, float, float], ...] = FACE_NORMALS_B
+    # Each motor's stray field at the magnetometer (uT in B) per unit of its chip's signed
+    # throttle: the armature current's field, a few centimetres away. Read by the sensor model.
+    mag_motor_ut: tuple[tuple[float, float, float], ...] = ((0.0, 0.0, 0.0),) * MOTOR_COUNT
 
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):
@@ -178,6 +182,8 @@ class PlantParams:
                 coerced = _as_gains(value)
             elif name == "motor_axes_b":
                 coerced = _as_axes(value)
+            elif name == "mag_motor_ut":
+                coerced = _as_motor_vectors(value)
             elif name == "mag_soft_iron":
                 coerced = _as_matrix3(name, value)
             else:
@@ -225,6 +231,11 @@ class PlantParams:
                 for i, sign in enumerate(params.motor_polarity)
             )
             params = dataclasses.replace(params, motor_polarity=polarity)
+        if "mag_motor_ut_per_throttle" in overrides:
+            field_ut = list(params.mag_motor_ut)
+            for motor, vector in _as_motor_field(overrides["mag_motor_ut_per_throttle"]).items():
+                field_ut[motor - 1] = vector
+            params = dataclasses.replace(params, mag_motor_ut=tuple(field_ut))
         return params
 
     @classmethod
@@ -263,8 +274,9 @@ class PlantParams:
 
 PRESETS = ("as_built",)
 # Scenario shorthands over the per-motor tuples: motor_gain {7: 0.6} sets motor_gains[6];
-# motor_reversed [3] flips motor_polarity[2] (the wiring reversed).
-PER_MOTOR_KEYS = ("motor_gain", "motor_reversed")
+# motor_reversed [3] flips motor_polarity[2] (the wiring reversed); mag_motor_ut_per_throttle
+# {2: [4, 0, 0]} sets mag_motor_ut[1].
+PER_MOTOR_KEYS = ("motor_gain", "motor_reversed", "mag_motor_ut_per_throttle")
 """Scenario `plant: {preset: ...}` names (PlantParams.as_built)."""
 
 
@@ -334,6 +346,25 @@ def _as_motor_gain(value: Any) -> dict[int, float]:
             raise ValueError(f"plant.motor_gain: M{motor}: {gain!r} is not finite")
         gains[motor] = float(gain)
     return gains
+
+
+def _as_motor_field(value: Any) -> dict[int, tuple[float, float, float]]:
+    """plant.mag_motor_ut_per_throttle: {motor: [x, y, z] uT per unit throttle}."""
+    name = "mag_motor_ut_per_throttle"
+    if not isinstance(value, Mapping):
+        raise ValueError(f"plant.{name}: {value!r} is not a mapping of motor 1..12 to [x, y, z]")
+    vectors = {}
+    for motor, vector in value.items():
+        if not _is_motor(motor):
+            raise ValueError(f"plant.{name}: {motor!r} is not a motor 1..12")
+        vectors[motor] = _as_vec3(f"{name}: M{motor}", vector)
+    return vectors
+
+
+def _as_motor_vectors(value: Any) -> tuple[tuple[float, float, float], ...]:
+    if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) or len(value) != 12:
+        raise ValueError(f"plant.mag_motor_ut: {value!r} is not a list of 12 vectors")
+    return tuple(_as_vec3(f"mag_motor_ut[{i}]", v) for i, v in enumerate(value))
 
 
 def _as_polarity(value: Any) -> tuple[int, ...]:

@@ -15,6 +15,7 @@ import math
 from collections.abc import Callable, Mapping
 
 import numpy as np
+import numpy.typing as npt
 
 from hw_sim.acoustic import AcousticChannel
 from hw_sim.chips.bno055 import ImuTruth, SimBNO055
@@ -66,6 +67,8 @@ class SimWorld:
         # zeroes itself there); the plant already floats at the start depth, at rest.
         self.on_deck = False
         self.plant = Plant(params, depth_m=depth_m, heading_deg=heading_deg, t0_s=now_s())
+        field = np.array(params.mag_motor_ut, dtype=float)  # 12 x 3
+        self._motor_field = field if field.any() else None
         rng = np.random.default_rng(seed)
         # Faults draw from their own stream, so injecting one leaves the sensor noise unchanged.
         fault_rng = np.random.default_rng([seed, 0xFA])
@@ -164,10 +167,19 @@ class SimWorld:
         return ImuTruth(
             accel_body_mps2=p.accel_body_mps2,
             gyro_body_radps=p.omega_body_radps,
-            mag_body_ut=p.mag_body_ut,
+            mag_body_ut=p.mag_body_ut + self._motor_field_ut(),
             quat_wxyz=p.quat_wxyz,
             temperature_c=p.hull_temp_c,
         )
+
+    def _motor_field_ut(self) -> npt.NDArray[np.float64]:
+        """The motors' stray field at the magnetometer (uT, body): each motor's
+        plant.mag_motor_ut times the throttle its chip outputs (none: coasting)."""
+        field = self._motor_field
+        if field is None:
+            return np.zeros(3)
+        throttles = [0.0 if t is None else t for t in self.decoded_throttles()]
+        return np.asarray(throttles) @ field
 
     def bus_stats(self) -> dict[str, DeviceStats]:
         """The bus's counters per chip, by the names of FAULT_DEVICES."""

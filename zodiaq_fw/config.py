@@ -215,8 +215,8 @@ class MotorsConfig:
         default="/var/lib/zodiaq/motors.json",
         metadata=_meta(
             doc="where `calibrate motors` (the self-test) keeps each motor's polarity correction "
-            "(times its wiring polarity) and thrust gain (used by the ft allocation); loaded "
-            "at start when present"
+            "(times its wiring polarity), thrust gain (used by the ft allocation) and stray "
+            "magnetic field (taken out of the compass); loaded at start when present"
         ),
     )
 

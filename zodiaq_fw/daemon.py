@@ -184,6 +184,7 @@ def selftest_model(cfg: Config) -> Model:
         omega_max_radps=cfg.motors.omega_max_radps,
         inertia_zz_kgm2=cfg.robot.inertia_zz_kgm2,
         mass_kg=cfg.robot.mass_kg + cfg.robot.added_mass_kg,
+        cap=cfg.motors.cap,
     )
 
 
@@ -573,8 +574,11 @@ class Daemon:
             self._event("selftest", f"motor calibration loaded from {path}: {_cal_note(cal)}")
 
     async def _apply_motor_cal(self, cal: MotorCal) -> None:
-        """Polarity fixes to the driver, gains to the allocator (ft; the pair law has none)."""
+        """Polarity fixes to the driver, gains to the allocator (ft; the pair law has none), the
+        motors' stray field to the compass."""
         self.motor_cal = cal
+        field = cal.mag_ut_per_throttle
+        self.estimator.motor_field = field if any(any(v) for v in field) else None
         await self.motors.set_polarity_fix(cal.polarity)
         if self.pilot.params.ft is not None:
             self.pilot.params = pilot_params(self.cfg, cal.gains)
@@ -595,6 +599,9 @@ class Daemon:
             model_ratio=round(result.model_ratio, 4),
             polarity=list(cal.polarity),
             gains=list(cal.gains),
+            mag_ut_per_throttle_measured=result.mag_ut_per_throttle,
+            mag_effect_deg=result.mag_effect_deg,
+            mag_ut_per_throttle=cal.mag_ut_per_throttle,
         )
         try:
             await self._file_io(save_motor_cal, Path(self.cfg.motors.calibration_file), cal)
@@ -861,6 +868,7 @@ class Daemon:
         else:
             out = self.pilot.off()  # closed loops with nothing known would steer blind
         self._last_out = out
+        self.estimator.throttles = out.throttles  # what the motors' stray field follows
         try:
             await self.motors.set(out.throttles)
         except HardwareError as err:
@@ -1039,7 +1047,11 @@ def _motor_list(motors: frozenset[int] | set[int]) -> str:
 def _cal_note(cal: MotorCal) -> str:
     reversed_ = {i for i, p in enumerate(cal.polarity, start=1) if p < 0}
     gains = " ".join(f"{g:.2f}" for g in cal.gains)
-    return f"reversed {_motor_list(reversed_) or 'none'}; gains {gains}"
+    stray = {i for i, v in enumerate(cal.mag_ut_per_throttle, start=1) if any(v)}
+    return (
+        f"reversed {_motor_list(reversed_) or 'none'}; gains {gains}; "
+        f"stray field compensated for {_motor_list(stray) or 'none'}"
+    )
 
 
 # DIRECT and BLIND do not need an estimate; this stands in while the sensors have not answered.

@@ -25,6 +25,9 @@ from zodiaq_fw.logs import read_telemetry
 
 SEEDS = (1, 2, 3, 4, 5)
 SQUARE_S = (610.0, 770.0)  # the square's legs in square-fabrication
+INTERFERENCE_SQUARE_S = (1510.0, 1670.0)  # ... in square-interference
+# square-interference's plant: the motors' stray field, uT per unit throttle in the body frame.
+STRAY_UT = {2: (2.0, 0.0, 0.5), 7: (0.0, -2.5, 0.0), 10: (-1.5, 1.5, 1.0)}
 
 
 @cache
@@ -37,7 +40,7 @@ def run(name: str, seed: int, calibrated: bool = True) -> dict:
 
 def without_selftest(scn: Scenario) -> Scenario:
     kept = tuple(c for c in scn.commands if not isinstance(c.command, CalibrateCommand))
-    assert len(kept) == len(scn.commands) - 1
+    assert len(kept) < len(scn.commands)
     return dataclasses.replace(scn, name=f"{scn.name}-uncalibrated", commands=kept)
 
 
@@ -60,10 +63,10 @@ def gain(s: dict, motor: int) -> float:
     return float(report(s)["motors"][motor - 1]["gain"])
 
 
-def square_heading_err_deg(s: dict) -> float:
+def square_heading_err_deg(s: dict, square_s: tuple[float, float] = SQUARE_S) -> float:
     log = read_telemetry(s["log"])
     mission_s = log["t_s"] - (log["t_s"][-1] - s["sim_s"])  # the CSV has the loop's clock
-    legs = (mission_s >= SQUARE_S[0]) & (mission_s < SQUARE_S[1])
+    legs = (mission_s >= square_s[0]) & (mission_s < square_s[1])
     err = (log["true_heading_deg"][legs] - log["heading_sp_deg"][legs] + 180.0) % 360.0 - 180.0
     return float(np.max(np.abs(err)))
 
@@ -106,7 +109,8 @@ def test_the_calibration_is_kept_across_a_restart(tmp_path: Path) -> None:
     assert loaded["msg"].startswith("motor calibration loaded"), loaded
     assert "reversed M3;" in loaded["msg"] and f"{first['gains'][10]:.2f}" in loaded["msg"]
     saved = json.loads((run_dir / "state" / "motors.json").read_text())
-    assert saved == {"polarity": first["polarity"], "gains": first["gains"]}
+    assert saved["polarity"] == first["polarity"] and saved["gains"] == first["gains"]
+    assert saved["mag_ut_per_throttle"] == [[0.0, 0.0, 0.0]] * 12  # none measured significant
 
 
 def test_a_second_self_test_finds_m3_fixed_in_the_driver() -> None:
@@ -152,3 +156,25 @@ def test_the_calibration_halves_the_square_s_heading_error() -> None:
     before = [square_heading_err_deg(run("square-fabrication", n, False)) for n in SEEDS]
     after = [square_heading_err_deg(run("square-fabrication", n)) for n in SEEDS]
     assert all(a <= 0.5 * b for a, b in zip(after, before)), (before, after)
+
+
+# -- the motors' stray field at the compass (square-interference) ------------------------------
+@pytest.mark.parametrize("seed", SEEDS)
+def test_the_motors_stray_field_is_measured_and_taken_out_of_the_compass(seed: int) -> None:
+    """The first self-test measures M2's, M7's and M10's stray fields (its verdicts uncertain:
+    the upset heading hold leaves the robot turning); the second, on the compensated compass,
+    finds every motor ok; the square then holds its heading, which it does not without them."""
+    s = run("square-interference", seed)
+    first, second = [e for e in events(Path(s["log"]).parent, "selftest") if "motors" in e]
+    assert {m["verdict"] for m in first["motors"]} <= {"ok", "uncertain"}, first["msg"]
+    assert {m["verdict"] for m in second["motors"]} == {"ok"}, second["msg"]
+    for done in (first, second):
+        kept = {i: v for i, v in enumerate(done["mag_ut_per_throttle"], start=1) if any(v)}
+        assert set(kept) == set(STRAY_UT), done["msg"]
+        for motor, want in STRAY_UT.items():
+            assert np.abs(np.array(kept[motor]) - want).max() < 0.5, (motor, kept[motor])
+    before = square_heading_err_deg(
+        run("square-interference", seed, calibrated=False), INTERFERENCE_SQUARE_S
+    )
+    after = square_heading_err_deg(s, INTERFERENCE_SQUARE_S)
+    assert before > 3.0 and after <= 2.0, (before, after)

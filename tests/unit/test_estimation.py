@@ -163,3 +163,46 @@ def test_yaw_rate_inverts_euler_kinematics(
     )
     got = yaw_rate_from_gyro(gyro, roll, pitch)
     assert got == pytest.approx(yaw_rate, abs=1e-9), f"want yaw rate {yaw_rate}, got {got}"
+
+
+def test_the_motors_stray_field_is_taken_out_before_the_heading() -> None:
+    """M2 adds (4, 0, 0) uT per unit throttle at the magnetometer: at 0.8 and facing east the
+    raw reading turns the heading by about 8 deg; with the field and throttles known, none."""
+    from dataclasses import dataclass
+
+    from hw_sim.scenario import SHIPPED_CONFIG
+    from zodiaq_fw.config import load_config
+    from zodiaq_fw.control.depth_zero import DepthZero
+    from zodiaq_fw.control.estimation import DepthReading, Estimator
+    from zodiaq_fw.daemon import estimator_params
+
+    @dataclass(frozen=True)
+    class Imu:
+        accel_mps2: tuple[float, float, float]
+        mag_ut: tuple[float, float, float]
+        gyro_radps: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        fusion_heading_deg: float | None = None
+
+    stray = ((0.0, 0.0, 0.0), (4.0, 0.0, 0.0)) + ((0.0, 0.0, 0.0),) * 10
+    throttles = (0.0, 0.8) + (0.0,) * 10
+    # Level, the field's 22 uT horizontal part along the body's -y; the heading of the reading
+    # without motors is the reference.
+    earth = (0.0, -22.0, -42.0)
+    biased = (earth[0] + 0.8 * 4.0, earth[1], earth[2])
+
+    def heading(mag: tuple[float, float, float], compensate: bool) -> float:
+        est = Estimator(estimator_params(load_config(SHIPPED_CONFIG)))
+        est.set_zero(DepthZero(101325.0, None))
+        if compensate:
+            est.motor_field, est.throttles = stray, throttles
+        est.add_depth(DepthReading(111000.0, 20.0, 1000, 2000), 0.0)
+        assert est.add_imu(Imu((0.0, 0.0, 9.80665), mag), 0.0) == ""
+        out = est.step(0.05, 0.05, 0.0)
+        assert out is not None
+        return out.heading_deg
+
+    reference = heading(earth, compensate=False)
+    off = (heading(biased, compensate=False) - reference + 180.0) % 360.0 - 180.0
+    assert abs(off) > 7.0, f"the stray field should turn the heading, got {off:.2f} deg"
+    fixed = (heading(biased, compensate=True) - reference + 180.0) % 360.0 - 180.0
+    assert abs(fixed) < 1e-9, f"want the heading of the field without motors, got {fixed}"

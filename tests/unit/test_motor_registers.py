@@ -5,6 +5,8 @@ from __future__ import annotations
 import struct
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from zodiaq_fw.drivers.motors import MERGE_GAP_BYTES, changed_runs, input_registers
 
@@ -45,3 +47,19 @@ def test_input_registers_as_dcmotor_sets_them() -> None:
 def test_changed_runs(old: bytes | None, new: bytes, want: list[tuple[int, int]]) -> None:
     got = changed_runs(old, new)
     assert got == want, f"want {want}, got {got}"
+
+
+def _runs_by_definition(old: bytes, new: bytes) -> list[tuple[int, int]]:
+    """Differing bytes, joined when at most MERGE_GAP_BYTES equal bytes lie between."""
+    runs: list[list[int]] = []
+    for i in (i for i in range(len(new)) if old[i] != new[i]):
+        if runs and i - runs[-1][1] <= MERGE_GAP_BYTES:
+            runs[-1][1] = i + 1
+        else:
+            runs.append([i, i + 1])
+    return [(a, b) for a, b in runs]
+
+
+@given(st.binary(min_size=8, max_size=8), st.binary(min_size=8, max_size=8))
+def test_changed_runs_match_their_definition(old: bytes, new: bytes) -> None:
+    assert changed_runs(old, new) == _runs_by_definition(old, new)

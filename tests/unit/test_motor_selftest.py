@@ -13,7 +13,7 @@ import pytest
 from hw_sim.scenario import SHIPPED_CONFIG
 from zodiaq_fw.config import SafetyConfig, load_config
 from zodiaq_fw.control.allocation_ft import FtModel
-from zodiaq_fw.control.estimation import Estimate
+from zodiaq_fw.control.estimation import Estimate, Estimator
 from zodiaq_fw.control.helm import MISSION_MODE_CODE, Helm
 from zodiaq_fw.control.missions import (
     SELFTEST_PULSE_S,
@@ -33,7 +33,7 @@ from zodiaq_fw.control.motor_selftest import (
 )
 from zodiaq_fw.control.pilot import Pilot
 from zodiaq_fw.control.safety import Action, FailsafeKind, Snapshot
-from zodiaq_fw.daemon import Daemon, pilot_params
+from zodiaq_fw.daemon import Daemon, estimator_params, pilot_params
 from zodiaq_fw.geometry import face_normals_rule
 from zodiaq_fw.hal import read_motor_cal, save_motor_cal
 from zodiaq_fw.link.commands import (
@@ -178,7 +178,14 @@ def test_the_calibration_file_round_trips_and_a_broken_one_is_an_error(tmp_path:
     save_motor_cal(path, cal)
     assert read_motor_cal(path) == cal
     assert path.stat().st_mode & 0o777 == 0o600
-    for text in ("{", '{"polarity": [1]}', '{"polarity": [1], "gains": [1]}', "[]"):
+    field = dataclasses.replace(cal, mag_ut_per_throttle=((1.5, -2.0, 0.25),) * 12)
+    save_motor_cal(path, field)
+    assert read_motor_cal(path) == field
+    path.write_text('{"polarity": [1,1,1,1,1,1,1,1,1,1,1,1], "gains": [1,1,1,1,1,1,1,1,1,1,1,1]}')
+    assert read_motor_cal(path) == MotorCal()  # a file from before the stray field: none
+    broken_field = '{"polarity": [1,1,1,1,1,1,1,1,1,1,1,1], "gains": [1,1,1,1,1,1,1,1,1,1,1,1], '
+    broken_field += '"mag_ut_per_throttle": [[1, 2]]}'
+    for text in ("{", '{"polarity": [1]}', '{"polarity": [1], "gains": [1]}', "[]", broken_field):
         path.write_text(text)
         with pytest.raises(ValueError, match=str(path)):
             read_motor_cal(path)
@@ -302,6 +309,7 @@ def _daemon(tmp_path: Path, text: str | None) -> tuple[Daemon, list[tuple[str, s
     logged: list[tuple[str, str, str]] = []
     daemon.cfg, daemon.motor_cal, daemon.motors = cfg, MotorCal(), _Motors()  # type: ignore[assignment]
     daemon.pilot = Pilot(pilot_params(cfg))
+    daemon.estimator = Estimator(estimator_params(cfg))
     daemon._event = lambda kind, msg, level="info", **_: logged.append((kind, msg, level))  # type: ignore[method-assign]
     return daemon, logged
 
@@ -309,10 +317,13 @@ def _daemon(tmp_path: Path, text: str | None) -> tuple[Daemon, list[tuple[str, s
 def test_the_daemon_loads_the_calibration_into_the_driver_and_the_allocator(
     tmp_path: Path,
 ) -> None:
+    field = ((0.0, 0.0, 0.0), (4.0, 0.0, 1.0)) + ((0.0, 0.0, 0.0),) * 10
     cal = MotorCal(polarity=(1, 1, -1) + (1,) * 9, gains=(1.0,) * 10 + (0.6, 1.0))
+    cal = dataclasses.replace(cal, mag_ut_per_throttle=field)
     daemon, logged = _daemon(tmp_path, cal.to_json())
     asyncio.run(daemon._load_motor_cal())
     assert daemon.motor_cal == cal and daemon.motors.fix == cal.polarity  # type: ignore[attr-defined]
+    assert daemon.estimator.motor_field == field
     ft = daemon.pilot.params.ft
     assert ft is not None
     nominal = pilot_params(daemon.cfg).ft
@@ -320,6 +331,7 @@ def test_the_daemon_loads_the_calibration_into_the_driver_and_the_allocator(
     assert ft.thrust_cols[:, 10] == pytest.approx(0.6 * nominal.thrust_cols[:, 10])
     ((kind, msg, level),) = logged
     assert kind == "selftest" and level == "info" and "reversed M3" in msg and "0.60" in msg
+    assert "stray field compensated for M2" in msg
 
 
 def test_the_daemon_logs_a_broken_calibration_then_ignores_it(tmp_path: Path) -> None:
@@ -349,3 +361,92 @@ def test_a_failsafe_that_keeps_the_mode_still_ends_a_pulse(action: Action) -> No
     h.fire(FailsafeKind.LEAK, action, "a test", t)
     sp = h.step(t, still(), snap(t))
     assert h.mission is None and sp.mode is Mode.HOLD and h.take_selftest() is None
+
+
+# -- magnetic interference --------------------------------------------------------------------
+EARTH_UT = np.array([0.0, 22.0, -42.0])  # ENU, as the simulated pool's
+
+
+def _r(yaw: float, pitch: float, roll: float) -> np.ndarray:
+    cy, sy, cp, sp, cr, sr = (f(a) for a in (yaw, pitch, roll) for f in (np.cos, np.sin))
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+def with_field(
+    base: list[Pulse], field: dict[int, tuple[float, float, float]], seed: int = 0
+) -> list[Pulse]:
+    """base's pulses with magnetometer readings: the robot turns at the pulse's measured yaw
+    rate (a first-order rise, integrated finely here), tilted a little, the motor's stray field
+    times its throttle added during the pulse, 0.3 uT of noise per axis."""
+    rng = np.random.default_rng([seed, 7])
+    out = []
+    for p in base:
+        rate_end = float(np.mean([s.yaw_rate_radps for s in p.samples if s.t_s >= 3.5]))
+        heading0 = rng.uniform(0.0, 2.0 * np.pi)
+        roll, pitch = 0.03, -0.02
+        stray = np.array(field.get(p.motor, (0.0, 0.0, 0.0))) * p.throttle
+        samples = []
+        for s in p.samples:
+            t = max(s.t_s, 0.0)
+            rate = rate_end * (1.0 - np.exp(-t / 0.6))
+            yaw = heading0 + rate_end * (t - 0.6 * (1.0 - np.exp(-t / 0.6)))
+            mag = _r(yaw, pitch, roll).T @ EARTH_UT + (stray if s.t_s >= 0.0 else 0.0)
+            mag = mag + rng.normal(size=3) * 0.3
+            x, y, z = (float(v) for v in mag)
+            samples.append(Sample(s.t_s, float(rate), s.vz_mps, (x, y, z), roll, pitch))
+        out.append(Pulse(p.motor, p.throttle, p.duration_s, samples))
+    return out
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_each_motor_s_stray_field_is_measured_from_its_pulses(seed: int) -> None:
+    field = {2: (4.0, 0.0, 1.0), 7: (0.0, -5.0, 0.0), 10: (-3.0, 3.0, 2.0)}
+    report = analyse(with_field(pulses(seed=seed), field, seed), MODEL)
+    assert isinstance(report, SelftestReport) and report.mag_ut_per_throttle is not None
+    assert report.mag_effect_deg is not None
+    for motor in range(1, 13):
+        want = np.array(field.get(motor, (0.0, 0.0, 0.0)))
+        got = np.array(report.mag_ut_per_throttle[motor - 1])
+        assert np.abs(got - want).max() < 0.35, f"M{motor}: want {want}, got {got}"
+    strong = {m for m, deg in enumerate(report.mag_effect_deg, start=1) if deg >= 1.0}
+    assert strong == set(field), f"want {sorted(field)} significant, got {report.mag_effect_deg}"
+    assert "M2" in report.describe_interference() and "compensated" in report.describe()
+
+
+def test_only_significant_stray_fields_are_kept_and_a_reversed_motor_s_follows_its_wiring() -> None:
+    field = {3: (4.0, 0.0, 0.0), 9: (0.1, 0.1, 0.0)}
+    report = analyse(with_field(pulses(reversed_=(3,)), field), MODEL)
+    assert isinstance(report, SelftestReport) and verdicts(report) == {3: "reversed"}
+    cal = MotorCal().updated(report)
+    assert cal.mag_ut_per_throttle[2][0] == pytest.approx(-4.0, abs=0.35)  # the fix flips it
+    assert cal.mag_ut_per_throttle[8] == (0.0, 0.0, 0.0)  # under INTERFERENCE_DEG at the cap
+    assert sum(map(any, cal.mag_ut_per_throttle)) == 1
+
+
+def test_pulses_without_magnetometer_readings_measure_no_field() -> None:
+    report = analyse(pulses(), MODEL)
+    assert isinstance(report, SelftestReport) and report.mag_ut_per_throttle is None
+    assert "not measured" in report.describe()
+    kept = MotorCal(mag_ut_per_throttle=((1.0, 2.0, 3.0),) * 12)
+    assert kept.updated(report).mag_ut_per_throttle == kept.mag_ut_per_throttle
+
+
+def test_a_motor_whose_pulse_began_with_the_robot_turning_is_uncertain() -> None:
+    """A heading hold upset by the motors' stray field leaves the robot turning when a pulse
+    begins: that motor is not judged (a weak verdict would change its gain)."""
+    base = pulses(seed=3)
+    for p in base:
+        if p.motor == 6:
+            p.samples = [
+                dataclasses.replace(s, yaw_rate_radps=s.yaw_rate_radps + 0.03) if s.t_s < 0 else s
+                for s in p.samples
+            ]
+    report = analyse(base, MODEL)
+    assert verdicts(report) == {6: "uncertain"}
+    assert isinstance(report, SelftestReport) and "turning" in report.motors[5].why

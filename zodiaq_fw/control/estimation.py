@@ -285,6 +285,8 @@ class Estimate:
     depth_ok: bool = True  # a valid depth sample within fresh_s
     heading_ok: bool = True  # a valid IMU sample within fresh_s
     mag_raw_ut: tuple[float, float, float] | None = None  # the uncalibrated field fused this tick
+    # ... corrected by the compass calibration, the motors' stray field still in it
+    mag_ut: tuple[float, float, float] | None = None
 
 
 @dataclass
@@ -316,6 +318,11 @@ class Estimator:
         self.heading_filter = HeadingFilter(params.mag_gain)
         self.zero: DepthZero | None = None  # the one owner of the depth zero in the daemon
         self.compass = params.compass
+        # The motors' stray field at the magnetometer (uT in B per unit throttle, motors 1..12;
+        # MotorCal) and the throttles they were last given: their sum is taken out of every
+        # reading before the heading is computed.
+        self.motor_field: tuple[tuple[float, float, float], ...] | None = None
+        self.throttles: Sequence[float] = ()
         self.roll_rad = 0.0
         self.pitch_rad = 0.0
         self.depth_valid_s = -math.inf
@@ -390,11 +397,13 @@ class Estimator:
         self.depth_filter.fuse(dt_s, vert_accel_mps2, self._pending_depths)
         self._pending_depths = []
         imu, self._pending_imu = self._pending_imu, None
+        mag_ut = None
         if imu is not None:
             self.roll_rad, self.pitch_rad = tilt_from_accel(imu.accel_mps2)
             rate = yaw_rate_from_gyro(imu.gyro_radps, self.roll_rad, self.pitch_rad)
             self.heading_filter.predict(dt_s, rate)
-            self.heading_filter.update(self._measured_heading(imu))
+            mag_ut = self.compass.correct(imu.mag_ut)
+            self.heading_filter.update(self._measured_heading(imu, mag_ut))
         else:
             self.heading_filter.predict(dt_s, self.heading_filter.yaw_rate_radps)
         heading_deg = self.heading_filter.heading_deg
@@ -410,6 +419,7 @@ class Estimator:
             depth_ok=now_s - self.depth_valid_s <= self.p.fresh_s,
             heading_ok=now_s - self.imu_valid_s <= self.p.fresh_s,
             mag_raw_ut=None if imu is None else imu.mag_ut,
+            mag_ut=mag_ut,
         )
 
     # -- checks ----------------------------------------------------------------------------
@@ -440,7 +450,7 @@ class Estimator:
         accel = math.sqrt(ax * ax + ay * ay + az * az)
         if abs(accel - G_MPS2) > ACCEL_TOLERANCE_MPS2:
             return f"accelerometer magnitude {accel:.2f} m/s^2, want g +- {ACCEL_TOLERANCE_MPS2}"
-        field_ut = math.hypot(*self.compass.correct(s.mag_ut))
+        field_ut = math.hypot(*self._without_motors(self.compass.correct(s.mag_ut)))
         lo, hi = MAG_RANGE_UT
         if not lo <= field_ut <= hi:
             return f"magnetometer magnitude {field_ut:.1f} uT outside {lo:.0f}..{hi:.0f} uT"
@@ -449,9 +459,20 @@ class Estimator:
             return f"raw IMU data unchanged for {frozen_s:.1f} s"
         return ""
 
-    def _measured_heading(self, s: ImuSample) -> float:
+    def _measured_heading(self, s: ImuSample, mag_ut: tuple[float, float, float]) -> float:
         if self.p.heading_source == "fusion" and s.fusion_heading_deg is not None:
             return (s.fusion_heading_deg + self.p.declination_deg) % 360.0
         return tilt_compensated_heading_deg(
-            self.compass.correct(s.mag_ut), self.roll_rad, self.pitch_rad, self.p.declination_deg
+            self._without_motors(mag_ut), self.roll_rad, self.pitch_rad, self.p.declination_deg
         )
+
+    def _without_motors(self, mag_ut: tuple[float, float, float]) -> tuple[float, float, float]:
+        """A corrected reading with the motors' stray field at their last throttles taken out."""
+        field = self.motor_field
+        if field is None or not self.throttles:
+            return mag_ut
+        x, y, z = mag_ut
+        for t, (fx, fy, fz) in zip(self.throttles, field):
+            if t:
+                x, y, z = x - t * fx, y - t * fy, z - t * fz
+        return x, y, z

@@ -7,6 +7,7 @@ careful end state for a robot under water; an operator command or MISSION_ABORT 
 
 from __future__ import annotations
 
+import dataclasses
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -228,11 +229,13 @@ class MotorSelfTest(Mission):
             self._depth_m, self._heading_deg = est.depth_m, est.heading_deg
         if not (est.depth_ok and est.heading_ok):
             return self._end(f"lost the {'depth' if not est.depth_ok else 'heading'} mid-test")
-        sample = Sample(0.0, est.yaw_rate_radps, est.vz_mps)
+        sample = Sample(
+            0.0, est.yaw_rate_radps, est.vz_mps, est.mag_ut, est.roll_rad, est.pitch_rad
+        )
         if self._pulse is not None:
             t_s = now_s - self._pulse_start_s
             if t_s < self._pulse.duration_s:
-                self._pulse.samples.append(Sample(t_s, sample.yaw_rate_radps, sample.vz_mps))
+                self._pulse.samples.append(dataclasses.replace(sample, t_s=t_s))
                 return []
             self._pulse = None
             self._settle(now_s)
@@ -257,7 +260,7 @@ class MotorSelfTest(Mission):
         throttle = -self.throttle if backward else self.throttle
         self._pulse = Pulse(motor + 1, throttle, SELFTEST_PULSE_S)
         self._pulse.samples = [
-            Sample(t - now_s, s.yaw_rate_radps, s.vz_mps) for t, s in self._recent if t < now_s
+            dataclasses.replace(s, t_s=t - now_s) for t, s in self._recent if t < now_s
         ]
         self._pulse_start_s = now_s
         self.pulses.append(self._pulse)

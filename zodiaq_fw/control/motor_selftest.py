@@ -22,6 +22,14 @@ vertical one is "uncertain", as is one whose two directions disagree (a disturba
 pulses); an uncertain motor changes nothing. The whole test is refused
 when the motors' response does not stand out of the sensors' noise.
 
+The same pulses measure each motor's magnetic interference: the field its current adds at the
+magnetometer, a body-frame vector per unit of throttle. Before a pulse every motor is off and
+the robot still; during it the robot turns, so the field the Earth gives is predicted from the
+field before, turned by the attitude change (the gyro's yaw integrated, roll and pitch from the
+accelerometer), and what the magnetometer reads beyond that at the end of the pulse is the
+motor's. Its effect on the heading at the cap (INTERFERENCE_DEG) decides whether it is kept and
+taken out of the readings (MotorCal.mag_ut_per_throttle, control/estimation.py).
+
 Pure: pulses in, a report (or the reason there is none) out; the mission records, the daemon
 saves and applies (MotorCal, the calibration file).
 """
@@ -44,6 +52,14 @@ MIN_SNR = 10.0  # the median motor's yaw response, in standard errors of one mea
 MIN_SAMPLES = 5  # per window
 BASE_WINDOW_S = 1.0  # the still robot just before a pulse
 END_WINDOW_S = 0.5  # the response, at the end of the pulse
+# A pulse that began with the robot still turning faster than this (mean gyro yaw rate over the
+# base window) cannot be judged: its motor is uncertain. Still robots in the simulated pool stay
+# under 0.0035 rad/s; a heading hold upset by the motors' stray field swings at 0.03-0.07.
+MAX_BASE_RATE_RADPS = 0.01
+# A motor's stray field is kept (and taken out of the readings) when at the cap it turns the
+# heading by this much: about four times the measurement's own noise (0.1 uT per axis from
+# 10-20 samples of 0.3 uT, over the 22 uT horizontal field).
+INTERFERENCE_DEG = 1.0
 
 
 @dataclass(frozen=True)
@@ -53,6 +69,9 @@ class Sample:
     t_s: float
     yaw_rate_radps: float  # gyro, counter-clockwise positive
     vz_mps: float  # depth filter, down positive
+    mag_ut: tuple[float, float, float] | None = None  # compass-corrected field (body), if read
+    roll_rad: float = 0.0
+    pitch_rad: float = 0.0
 
 
 @dataclass
@@ -74,6 +93,7 @@ class Model:
     inertia_zz_kgm2: float
     mass_kg: float  # with the added mass
     lag_s: float = 0.3  # the motors' spin-up
+    cap: float = 0.8  # the largest throttle flown (motors.cap): where interference is judged
 
     def predicted(self, pulse: Pulse) -> tuple[float, float]:
         """(yaw-rate change rad/s, vertical-speed change m/s down) at the end of the pulse."""
@@ -104,6 +124,10 @@ class SelftestReport:
     motors: tuple[MotorReport, ...]  # motors 1..12
     model_ratio: float  # the median motor's yaw response over the model's (the as-built robot)
     snr: float
+    # Each motor's stray field (uT in B per unit throttle) and its heading effect at the cap
+    # (deg); None when the pulses held too few magnetometer readings.
+    mag_ut_per_throttle: tuple[tuple[float, float, float], ...] | None = None
+    mag_effect_deg: tuple[float, ...] | None = None
 
     def of(self, verdict: str) -> tuple[int, ...]:
         return tuple(r.motor for r in self.motors if r.verdict == verdict)
@@ -118,8 +142,22 @@ class SelftestReport:
         found = [f"{v} {', '.join(f'M{m}' for m in ms)}" for v, ms in counts.items() if ms]
         return (
             f"{'; '.join(found) if found else 'all 12 motors ok'} (median response "
-            f"{self.model_ratio:.2f} of the model's, signal/noise {self.snr:.0f})"
+            f"{self.model_ratio:.2f} of the model's, signal/noise {self.snr:.0f}); "
+            f"{self.describe_interference()}"
         )
+
+    def describe_interference(self) -> str:
+        if self.mag_effect_deg is None:
+            return "magnetic interference not measured (too few magnetometer readings)"
+        strong = [
+            f"M{m} {deg:.1f} deg"
+            for m, deg in enumerate(self.mag_effect_deg, start=1)
+            if deg >= INTERFERENCE_DEG
+        ]
+        if not strong:
+            worst = max(self.mag_effect_deg)
+            return f"no significant magnetic interference (at most {worst:.1f} deg at the cap)"
+        return f"magnetic interference at the cap: {', '.join(strong)} (compensated)"
 
 
 def _window(samples: Sequence[Sample], lo: float, hi: float) -> list[Sample]:
@@ -130,17 +168,19 @@ def _mean(values: Sequence[float]) -> float:
     return math.fsum(values) / len(values)
 
 
-def _response(pulse: Pulse) -> tuple[float, float, float] | str:
-    """(yaw-rate change, vertical-speed change, yaw-rate noise std) of one pulse."""
+def _response(pulse: Pulse) -> tuple[float, float, float, float] | str:
+    """(yaw-rate change, vertical-speed change, yaw-rate noise std, yaw rate before) of one
+    pulse."""
     before = _window(pulse.samples, -BASE_WINDOW_S, 0.0)
     end = _window(pulse.samples, pulse.duration_s - END_WINDOW_S, pulse.duration_s)
     if len(before) < MIN_SAMPLES or len(end) < MIN_SAMPLES:
         return f"M{pulse.motor} {pulse.throttle:+.2f}: {len(before)}/{len(end)} samples"
-    yaw = _mean([s.yaw_rate_radps for s in end]) - _mean([s.yaw_rate_radps for s in before])
+    base_rate = _mean([s.yaw_rate_radps for s in before])
+    yaw = _mean([s.yaw_rate_radps for s in end]) - base_rate
     heave = _mean([s.vz_mps for s in end]) - _mean([s.vz_mps for s in before])
     noise = statistics.pstdev([s.yaw_rate_radps for s in before])
     se = noise * math.sqrt(1.0 / len(before) + 1.0 / len(end))
-    return yaw, heave, se
+    return yaw, heave, se, base_rate
 
 
 def analyse(pulses: Sequence[Pulse], model: Model) -> SelftestReport | str:
@@ -152,6 +192,7 @@ def analyse(pulses: Sequence[Pulse], model: Model) -> SelftestReport | str:
         return f"pulses of motors {sorted(by_motor)}, want all {N_MOTORS}"
     yaw_ratio: dict[int, list[float]] = {}
     heave_ratio: dict[int, list[float]] = {}
+    turning: dict[int, float] = {}  # motor -> the fastest yaw rate one of its pulses began at
     errors: list[float] = []
     for motor, ps in sorted(by_motor.items()):
         if sorted(math.copysign(1.0, p.throttle) for p in ps) != [-1.0, 1.0]:
@@ -160,7 +201,9 @@ def analyse(pulses: Sequence[Pulse], model: Model) -> SelftestReport | str:
             got = _response(p)
             if isinstance(got, str):
                 return f"too few samples ({got})"
-            yaw, heave, se = got
+            yaw, heave, se, base_rate = got
+            if abs(base_rate) > MAX_BASE_RATE_RADPS:
+                turning[motor] = max(turning.get(motor, 0.0), abs(base_rate))
             pred_yaw, pred_heave = model.predicted(p)
             if pred_yaw == 0.0 or pred_heave == 0.0:
                 return f"M{motor}: the model predicts no response (pulse too short?)"
@@ -180,18 +223,92 @@ def analyse(pulses: Sequence[Pulse], model: Model) -> SelftestReport | str:
     if heave_scale <= 0.0:
         return "no vertical response from any motor"
     reports = tuple(
-        _verdict(m, [r / scale for r in yaw_ratio[m]], _mean(heave_ratio[m]) / heave_scale)
+        _verdict(
+            m,
+            [r / scale for r in yaw_ratio[m]],
+            _mean(heave_ratio[m]) / heave_scale,
+            turning.get(m),
+        )
         for m in range(1, N_MOTORS + 1)
     )
-    return SelftestReport(reports, model_ratio=scale, snr=snr)
+    fields = [_stray_field(by_motor[m]) for m in range(1, N_MOTORS + 1)]
+    if any(f is None for f in fields):
+        return SelftestReport(reports, model_ratio=scale, snr=snr)
+    vectors = tuple(f[0] for f in fields if f is not None)
+    horizontal_ut = statistics.median(f[1] for f in fields if f is not None)
+    effect = tuple(
+        math.degrees(math.atan2(math.hypot(x, y) * model.cap, horizontal_ut)) for x, y, _ in vectors
+    )
+    return SelftestReport(reports, scale, snr, vectors, effect)
 
 
-def _verdict(motor: int, directions: list[float], heave: float) -> MotorReport:
+def _rotation(yaw: float, pitch: float, roll: float) -> tuple[tuple[float, ...], ...]:
+    """R (body -> world) = Rz(yaw) Ry(pitch) Rx(roll), rows."""
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cr, sr = math.cos(roll), math.sin(roll)
+    return (
+        (cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr),
+        (sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr),
+        (-sp, cp * sr, cp * cr),
+    )
+
+
+def _stray_field(
+    pulses: Sequence[Pulse],
+) -> tuple[tuple[float, float, float], float] | None:
+    """(a motor's stray field, uT per unit throttle in B; the horizontal field before its
+    pulses, uT) from its pulses, or None without enough magnetometer readings.
+
+    Per pulse, with the yaw integrated from the gyro over all its samples (the robot may still
+    turn a little before it): the Earth's field in a world frame from the readings before the
+    pulse, each end-window reading against that field seen at the reading's attitude, the
+    difference over the throttle; then the pulses' mean."""
+    per_pulse: list[tuple[float, float, float]] = []
+    horizontal: list[float] = []
+    for p in pulses:
+        yaw = 0.0  # since the first sample (rad, CCW)
+        before: list[list[float]] = []  # readings in the world frame
+        end: list[tuple[tuple[tuple[float, ...], ...], tuple[float, float, float]]] = []
+        prev: Sample | None = None
+        for s in p.samples:
+            if prev is not None:
+                yaw += 0.5 * (prev.yaw_rate_radps + s.yaw_rate_radps) * (s.t_s - prev.t_s)
+            prev = s
+            if s.mag_ut is None:
+                continue
+            r = _rotation(yaw, s.pitch_rad, s.roll_rad)
+            if -BASE_WINDOW_S <= s.t_s < 0.0:
+                before.append([sum(r[i][k] * s.mag_ut[k] for k in range(3)) for i in range(3)])
+            elif s.t_s >= p.duration_s - END_WINDOW_S:
+                end.append((r, s.mag_ut))
+        if len(before) < MIN_SAMPLES or len(end) < MIN_SAMPLES:
+            return None
+        world = [_mean([b[i] for b in before]) for i in range(3)]
+        horizontal.append(math.hypot(world[0], world[1]))
+        residuals = [
+            [m[k] - sum(r[i][k] * world[i] for i in range(3)) for k in range(3)]  # m - R^T b
+            for r, m in end
+        ]
+        x, y, z = (_mean([d[k] for d in residuals]) / p.throttle for k in range(3))
+        per_pulse.append((x, y, z))
+    x, y, z = (_mean([v[k] for v in per_pulse]) for k in range(3))
+    return (x, y, z), _mean(horizontal)
+
+
+def _verdict(
+    motor: int, directions: list[float], heave: float, turning_radps: float | None = None
+) -> MotorReport:
     forward, backward = directions
     gain = abs(forward + backward) / 2.0
 
     def report(verdict: str, why: str = "") -> MotorReport:
         return MotorReport(motor, verdict, gain, heave, (forward, backward), why)
+
+    if turning_radps is not None:
+        return report(
+            "uncertain", f"the robot was turning before its pulse ({turning_radps:.3f} rad/s)"
+        )
 
     if gain < DEAD_GAIN:
         if heave < DEAD_HEAVE_GAIN:
@@ -207,12 +324,17 @@ def _verdict(motor: int, directions: list[float], heave: float) -> MotorReport:
 
 
 # -- the calibration kept on the robot --------------------------------------------------------
+_NO_FIELD = ((0.0, 0.0, 0.0),) * N_MOTORS
+
+
 @dataclass(frozen=True)
 class MotorCal:
-    """Per-motor corrections: polarity (times the config's wiring) and thrust gain (allocator)."""
+    """Per-motor corrections: polarity (times the config's wiring), thrust gain (allocator) and
+    stray magnetic field (uT in B per unit of commanded throttle, taken out of the compass)."""
 
     polarity: tuple[int, ...] = (1,) * N_MOTORS
     gains: tuple[float, ...] = (1.0,) * N_MOTORS
+    mag_ut_per_throttle: tuple[tuple[float, float, float], ...] = _NO_FIELD
 
     def __post_init__(self) -> None:
         if len(self.polarity) != N_MOTORS or any(
@@ -224,27 +346,58 @@ class MotorCal:
             for g in self.gains
         ):
             raise ValueError(f"motor calibration: gains {self.gains!r}: want 12 in 0.05..2")
+        field = self.mag_ut_per_throttle
+        if len(field) != N_MOTORS or not all(
+            len(v) == 3
+            and all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in v)
+            and all(abs(c) <= 100.0 for c in v)
+            for v in field
+        ):
+            raise ValueError(
+                f"motor calibration: stray field {field!r}: want 12 [x, y, z] within 100 uT"
+            )
 
     def updated(self, report: SelftestReport) -> MotorCal:
         """This calibration with a self-test's findings: a reversed motor's polarity flipped,
-        the gains of those that turn measured; dead and uncertain motors keep theirs."""
+        the gains of those that turn measured, dead and uncertain motors keeping theirs; the
+        stray fields measured, those under INTERFERENCE_DEG at the cap zero (a reversed motor's
+        sign follows its polarity: the field goes with the current the driver sends)."""
         polarity, gains = list(self.polarity), list(self.gains)
+        field = list(self.mag_ut_per_throttle)
         for r in report.motors:
             i = r.motor - 1
             if r.verdict == "reversed":
                 polarity[i] = -polarity[i]
             if r.verdict in ("ok", "weak", "reversed"):
                 gains[i] = round(min(max(r.gain, 0.05), 2.0), 3)
-        return MotorCal(tuple(polarity), tuple(gains))
+        if report.mag_ut_per_throttle is not None and report.mag_effect_deg is not None:
+            for i, (vector, deg) in enumerate(
+                zip(report.mag_ut_per_throttle, report.mag_effect_deg)
+            ):
+                sign = polarity[i] * self.polarity[i]
+                x, y, z = (round(sign * c, 3) for c in vector)
+                field[i] = (x, y, z) if deg >= INTERFERENCE_DEG else (0.0, 0.0, 0.0)
+        return MotorCal(tuple(polarity), tuple(gains), tuple(field))
 
     def to_json(self) -> str:
-        return json.dumps({"polarity": self.polarity, "gains": self.gains}) + "\n"
+        return (
+            json.dumps(
+                {
+                    "polarity": self.polarity,
+                    "gains": self.gains,
+                    "mag_ut_per_throttle": self.mag_ut_per_throttle,
+                }
+            )
+            + "\n"
+        )
 
     @classmethod
     def from_json(cls, text: str) -> MotorCal:
-        """Parse to_json's output; ValueError naming what is wrong."""
+        """Parse to_json's output (one without the stray field: none); ValueError naming what is
+        wrong."""
         try:
             data = json.loads(text)
-            return cls(tuple(data["polarity"]), tuple(data["gains"]))
-        except (json.JSONDecodeError, KeyError, TypeError) as err:
+            field = tuple(tuple(v) for v in data.get("mag_ut_per_throttle", _NO_FIELD))
+            return cls(tuple(data["polarity"]), tuple(data["gains"]), field)  # type: ignore[arg-type]
+        except (json.JSONDecodeError, KeyError, TypeError, AttributeError) as err:
             raise ValueError(f"motor calibration: not a calibration ({err})") from err

@@ -62,7 +62,9 @@ def _channel_words(duty: int) -> tuple[int, int]:
     return 0, duty >> 4
 
 
-_BRAKE = struct.pack("<HHHH", 0x1000, 0, 0x1000, 0)  # both inputs full on
+_PACK_INPUTS = struct.Struct("<HHHH").pack  # IN+ (ON, OFF) then IN- (ON, OFF), little-endian
+_BRAKE = _PACK_INPUTS(0x1000, 0, 0x1000, 0)  # both inputs full on
+_IDLE = _channel_words(0)
 
 
 def input_registers(throttle: float) -> bytes:
@@ -70,11 +72,10 @@ def input_registers(throttle: float) -> bytes:
     a throttle in -1..1, as adafruit_motor's DCMotor (fast decay) sets them: 0 brakes."""
     if throttle == 0.0:
         return _BRAKE
-    duty = int(0xFFFF * abs(throttle))
-    driven = _channel_words(duty)
-    idle = _channel_words(0)
-    first, second = (driven, idle) if throttle > 0.0 else (idle, driven)
-    return struct.pack("<HHHH", *first, *second)
+    on, off = _channel_words(int(0xFFFF * abs(throttle)))
+    if throttle > 0.0:
+        return _PACK_INPUTS(on, off, *_IDLE)
+    return _PACK_INPUTS(*_IDLE, on, off)
 
 
 def changed_runs(old: bytes | None, new: bytes) -> list[tuple[int, int]]:
@@ -84,8 +85,14 @@ def changed_runs(old: bytes | None, new: bytes) -> list[tuple[int, int]]:
         return [(0, len(new))]
     if old == new:  # the usual case for a motor whose throttle moved by less than one PWM step
         return []
-    # Every tick for every changed motor: the differing indices in one comprehension, then runs.
-    differ = [i for i in range(len(new)) if old[i] != new[i]]
+    # Every tick for every changed motor: the first and last differing byte from the bits of
+    # old XOR new; when they are close enough, one run (the usual case: one OFF word changed).
+    bits = int.from_bytes(old, "little") ^ int.from_bytes(new, "little")
+    first = ((bits & -bits).bit_length() - 1) >> 3
+    last = (bits.bit_length() - 1) >> 3
+    if last - first - 1 <= MERGE_GAP_BYTES:
+        return [(first, last + 1)]
+    differ = [i for i, (a, b) in enumerate(zip(old, new)) if a != b]
     start = end = differ[0]
     runs: list[tuple[int, int]] = []
     for i in differ:
