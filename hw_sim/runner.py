@@ -94,10 +94,10 @@ def make_state_files(state_dir: Path, seed: int) -> bytes:
 
     A fresh key (mode 0600, deterministic for the seed), no sequence numbers used yet, no depth
     zero (the daemon takes its own on deck: _zero_on_deck), no compass or motor calibration
-    (each run's robot is its own), no dive in progress.
+    (each run's robot is its own), no motors declared failed before, no dive in progress.
     """
     state_dir.mkdir(parents=True, exist_ok=True)
-    stale_files = ("surface_pressure", "compass.json", "motors.json")
+    stale_files = ("surface_pressure", "compass.json", "motors.json", "failed_motors")
     for stale in (*state_dir.glob("*.seq"), *(state_dir / name for name in stale_files)):
         stale.unlink(missing_ok=True)
     (state_dir / DIVE_MARKER).unlink(missing_ok=True)

@@ -150,6 +150,83 @@ class MotorWiringConfig:
 
 
 @dataclass(frozen=True, kw_only=True)
+class MotorMonitorConfig:
+    """The online monitor for failed motors (control/motor_monitor.py): the heave and yaw the
+    allocation predicts against what the depth filter and the gyro show, suspects probed by
+    leaving them out (ft allocation; with pairs it only reports a suspect in the telemetry)."""
+
+    enabled: bool = field(default=True, metadata=_meta(doc="run the monitor"))
+    block_s: float = field(
+        default=2.0,
+        metadata=_meta(doc="residual averaging block", unit="s", min=0.5, max=30.0),
+    )
+    history_s: float = field(
+        default=120.0,
+        metadata=_meta(
+            doc="evidence kept (blocks older are dropped)", unit="s", min=10.0, max=3600.0
+        ),
+    )
+    settle_s: float = field(
+        default=5.0,
+        metadata=_meta(
+            doc="judge only this long after the judging conditions last failed (a step, a "
+            "turn, a failsafe, DIRECT, a mission)",
+            unit="s",
+            min=0.0,
+            max=120.0,
+        ),
+    )
+    beta_suspect: float = field(
+        default=0.5,
+        metadata=_meta(
+            doc="missing share of a motor's heave and yaw that makes it a suspect", gt=0.0, max=1.0
+        ),
+    )
+    beta_dead: float = field(
+        default=0.7,
+        metadata=_meta(
+            doc="missing share that declares it failed (with its probe and no rival): 0.7 = "
+            "gain below 0.3, a weak motor stays",
+            gt=0.0,
+            max=1.0,
+        ),
+    )
+    significance: float = field(
+        default=3.0,
+        metadata=_meta(
+            doc="standard errors a suspect's missing share must stand from 0 (and a failed "
+            "one's from beta_suspect)",
+            gt=0.0,
+            max=20.0,
+        ),
+    )
+    probe_s: float = field(
+        default=4.5,
+        metadata=_meta(
+            doc="how long a suspect is left out to test it", unit="s", min=1.0, max=60.0
+        ),
+    )
+    depth_err_m: float = field(
+        default=0.05,
+        metadata=_meta(
+            doc="judge only within this of the depth setpoint", unit="m", gt=0.0, max=1.0
+        ),
+    )
+    heading_err_deg: float = field(
+        default=5.0,
+        metadata=_meta(
+            doc="judge only within this of the heading setpoint", unit="deg", gt=0.0, max=90.0
+        ),
+    )
+    min_depth_m: float = field(
+        default=0.3,
+        metadata=_meta(
+            doc="judge only deeper than this (the surface)", unit="m", min=0.0, max=10.0
+        ),
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
 class MotorsConfig:
     """Flagellum actuation model and the motor map (model.md section 3, hardware.md section 1)."""
 
@@ -210,6 +287,10 @@ class MotorsConfig:
             max=N_MOTORS,
             max_len=N_MOTORS,
         ),
+    )
+    monitor: MotorMonitorConfig = field(
+        default_factory=MotorMonitorConfig,
+        metadata=_meta(doc="online monitor for failed motors (optional section)"),
     )
     calibration_file: str = field(
         default="/var/lib/zodiaq/motors.json",
@@ -1146,6 +1227,14 @@ def _check_motors(motors: MotorsConfig) -> None:
     if len(set(motors.failed)) != len(motors.failed):
         raise _Invalid(
             ("motors", "failed"), "duplicate motor", list(motors.failed), "each motor once"
+        )
+    mon = motors.monitor
+    if mon.beta_suspect > mon.beta_dead:
+        raise _Invalid(
+            ("motors", "monitor", "beta_suspect"),
+            "above beta_dead",
+            mon.beta_suspect,
+            f"at most motors.monitor.beta_dead ({mon.beta_dead:g})",
         )
     if isinstance(motors.normals, tuple):
         for index, normal in enumerate(motors.normals):

@@ -32,6 +32,7 @@ from zodiaq_fw.control.estimation import Estimate, Estimator, EstimatorParams
 from zodiaq_fw.control.health import PartHealth
 from zodiaq_fw.control.helm import Helm
 from zodiaq_fw.control.modes import Mode, Setpoints
+from zodiaq_fw.control.motor_monitor import MonitorModel, MonitorParams, MonitorStep, MotorMonitor
 from zodiaq_fw.control.motor_selftest import Model, MotorCal, SelftestReport
 from zodiaq_fw.control.pilot import Pilot, PilotOutput, PilotParams
 from zodiaq_fw.control.safety import (
@@ -187,6 +188,43 @@ def selftest_model(cfg: Config) -> Model:
     )
 
 
+def monitor_model(cfg: Config, gains: tuple[float, ...] | None = None) -> MonitorModel:
+    """What the failed-motor monitor predicts heave and yaw with (control/motor_monitor.py):
+    the pilot's model; gains: the self-test's, as the ft allocator uses them."""
+    r = cfg.robot
+    return MonitorModel(
+        normals=tuple((float(n[0]), float(n[1]), float(n[2])) for n in _normals(cfg)),
+        k_f_nspr=cfg.motors.k_f_nspr,
+        k_q_nmspr=cfg.motors.k_q_nmspr,
+        omega_max_radps=cfg.motors.omega_max_radps,
+        cap=cfg.motors.cap,
+        thrust_curve=cfg.motors.thrust_curve,
+        heave_mass_kg=r.mass_kg + r.added_mass_kg,
+        heave_drag=(r.heave_drag_lin_nspm, r.heave_drag_quad_nspm2),
+        inertia_zz_kgm2=r.inertia_zz_kgm2,
+        yaw_drag=(r.yaw_drag_lin_nmspr, r.yaw_drag_quad_nms2pr2),
+        gains=gains if gains is not None and cfg.control.allocation == "ft" else (1.0,) * N_MOTORS,
+    )
+
+
+def monitor_params(cfg: Config) -> MonitorParams:
+    m = cfg.motors.monitor
+    return MonitorParams(
+        enabled=m.enabled,
+        probe=cfg.control.allocation == "ft",  # the pair law cannot leave a motor out
+        block_s=m.block_s,
+        history_s=m.history_s,
+        settle_s=m.settle_s,
+        beta_suspect=m.beta_suspect,
+        beta_dead=m.beta_dead,
+        significance=m.significance,
+        probe_s=m.probe_s,
+        depth_err_m=m.depth_err_m,
+        heading_err_deg=m.heading_err_deg,
+        min_depth_m=m.min_depth_m,
+    )
+
+
 def estimator_params(cfg: Config) -> EstimatorParams:
     imu = cfg.sensors.imu
     return EstimatorParams(
@@ -232,6 +270,8 @@ class Daemon:
         )
         self.link: CommandLink | None = None
         self.pilot = Pilot(pilot_params(cfg))
+        self.monitor = MotorMonitor(monitor_model(cfg), monitor_params(cfg))
+        self._monitor_out = MonitorStep((), (math.nan, math.nan), 0)
         self.motor_cal = MotorCal()  # in use (the config's wiring and model until one is loaded)
         self._hat_motors: dict[int, frozenset[int]] = {}  # HAT address -> its motors
         for w in cfg.motors.wiring:
@@ -574,6 +614,7 @@ class Daemon:
         await self.motors.set_polarity_fix(cal.polarity)
         if self.pilot.params.ft is not None:
             self.pilot.params = pilot_params(self.cfg, cal.gains)
+            self.monitor.model = monitor_model(self.cfg, cal.gains)
 
     async def _keep_selftest(self, result: SelftestReport | str) -> None:
         """Log the whole report, save the calibration it gives, then use it; dead motors are
@@ -836,6 +877,7 @@ class Daemon:
         else:
             out = self.pilot.off()  # closed loops with nothing known would steer blind
         self._last_out = out
+        self._watch_motors(now, dt_s, est, sp, out)
         try:
             await self.motors.set(out.throttles)
         except HardwareError as err:
@@ -843,6 +885,47 @@ class Daemon:
         else:
             self._recovered("motors", "motors answer again")
         self._log_tick(now, est, sp, out, late_s)
+
+    def _watch_motors(
+        self, now: float, dt_s: float, est: Estimate | None, sp: Setpoints, out: PilotOutput
+    ) -> None:
+        """The failed-motor monitor's tick: its probe to the pilot for the next tick, its notes
+        to the event log, a motor it finds failed declared as MOTOR_STATE would."""
+        if est is None:
+            step = self.monitor.interrupt()
+        else:
+            step = self.monitor.step(
+                now,
+                dt_s,
+                est,
+                sp,
+                out.wrench,
+                out.throttles,
+                out.scales,
+                sorted(self._failed),
+                mission=self.helm.mission is not None,
+                failsafe=self.helm.safety.action is not Action.NONE,
+            )
+        self._monitor_out = step
+        self.pilot.probe = step.probe
+        for note in step.notes:
+            self._event("monitor", note)
+        if step.decision is not None:
+            d = step.decision
+            motor = d.motor
+            self._event(
+                "monitor",
+                f"motor {motor} declared failed by the monitor",
+                level="warning",
+                motor=motor,
+                beta=round(d.beta, 3),
+                explained=round(d.explained, 3),
+                runner_up=d.runner_up,
+                runner_up_ratio=round(d.runner_up_ratio, 2),
+                blocks=d.blocks,
+                probes=d.probes,
+            )
+            self.helm.failed_motors = self.helm.failed_motors | {motor}
 
     def _on_ready(self, now: float, est: Estimate) -> None:
         self.ready.set()
@@ -992,6 +1075,10 @@ class Daemon:
         row.update(zip(_WRENCH_COLUMNS, out.wrench))
         row.update(zip(_UNALLOCATED_COLUMNS, out.unallocated))
         row.update(zip(_SCALE_COLUMNS, out.scales))
+        mon = self._monitor_out
+        row["monitor_res_fz_n"], row["monitor_res_tz_nm"] = mon.residual
+        row["monitor_probe"] = mon.probe[0] if mon.probe else 0
+        row["monitor_suspect"] = mon.suspect
         if self.platform.truth is not None:
             row.update(self.platform.truth())
         assert self.telemetry is not None

@@ -68,6 +68,10 @@ TELEMETRY_COLUMNS: tuple[str, ...] = (
     "scale_heading",
     "scale_planar",
     "camera_recording",
+    "monitor_res_fz_n",
+    "monitor_res_tz_nm",
+    "monitor_probe",
+    "monitor_suspect",
 )
 """Columns every telemetry CSV starts with; thr_i = omega_i / omega_max of motor Mi (signed), as
 commanded. failsafes: bitmask of latched failsafes (control/safety.py FailsafeKind bits);
@@ -79,7 +83,9 @@ is left out of the allocation (declared failed, or on a lost HAT); wrench_*: the
 allocation achieves per its model, [tau_z (N m), Fx, Fy, Fz (N)] in the body frame about the CM;
 unalloc_*: the demand it could not give (demand less achieved, same units); scale_*: the share
 (0..1) of the depth, heading and planar demand granted; camera_recording: 1 while the camera
-records."""
+records; monitor_res_fz_n, monitor_res_tz_nm: the failed-motor monitor's last block residual
+(world up force N, yaw torque N m: predicted less what the motion shows; control/motor_monitor.py),
+monitor_probe: the motor it leaves out to test (0: none), monitor_suspect: its suspect (0: none)."""
 
 TRUTH_COLUMNS: tuple[str, ...] = (
     "true_x_m",
@@ -97,7 +103,15 @@ EVENT_LEVELS: tuple[str, ...] = ("info", "warning", "error")
 
 _STRING_COLUMNS = frozenset({"mode", "fs_action"})
 # Columns added after the first logs were written: a log without them still reads (all nan).
-_LATER_COLUMNS = frozenset({"camera_recording"})
+_LATER_COLUMNS = frozenset(
+    {
+        "camera_recording",
+        "monitor_res_fz_n",
+        "monitor_res_tz_nm",
+        "monitor_probe",
+        "monitor_suspect",
+    }
+)
 DEFAULT_MAX_FILE_BYTES = 50 << 20
 """Size (B) past which a log continues in its next part: 50 MiB."""
 

@@ -96,6 +96,9 @@ class Pilot:
         self.heading_axis = CascadeAxis(params.heading)
         self._granted = (True, True)
         self.failed: tuple[int, ...] = ()  # motors 1..12 left out of the allocation, ascending
+        # Motors the failed-motor monitor leaves out for a probe (motor_monitor.py): the ft
+        # allocator gives the same wrench without them; the limits stay the failed set's.
+        self.probe: tuple[int, ...] = ()
         # The ft allocator starts in the spins with the most heave both ways (the motors are at
         # rest: any spins are free now); the pair law's if there is no ft model.
         self._spins = SpinState.initial(start_spins(params.ft) if params.ft is not None else None)
@@ -272,7 +275,8 @@ class Pilot:
         p = self.params
         cap = self._cap_radps
         if p.ft is not None:
-            result = allocate_ft(p.ft, layers, self._spins, self.failed, FT_SPINS)
+            left_out = self.failed + self.probe if self.probe else self.failed
+            result = allocate_ft(p.ft, layers, self._spins, left_out, FT_SPINS)
             self._spins = result.state
             self._follow_spins()
             speeds = motor_speeds(result.speeds_radps, cap, p.thrust_curve).tolist()
