@@ -30,6 +30,19 @@ motors:                         # model.md 3 (per-flagellum model), hardware.md 
   writer: direct                # direct: write only the PCA9685 registers that change; or motorkit
   failed: []                    # motors known failed at start-up, left out (also: motor N failed)
   calibration_file: /var/lib/zodiaq/motors.json  # `calibrate motors` keeps polarity fixes and gains
+  monitor:                      # online failed-motor monitor (control/motor_monitor.py)
+    enabled: true               # heave and yaw residuals against each motor's predicted share
+    block_s: 2.0                # s, residual averaging block
+    history_s: 120.0            # s, evidence kept
+    settle_s: 5.0               # s, judged only this long after a step, turn, failsafe, DIRECT, mission
+    beta_suspect: 0.5           # missing share of a motor's heave and yaw that makes it a suspect
+    beta_dead: 0.7              # ... that declares it failed (gain below 0.3; a weak motor stays)
+    explained_min: 0.5          # share of the residual's variation the dead motor's fit explains
+    significance: 3.0           # standard errors of those shares
+    probe_s: 4.5                # s, a suspect left out of the ft allocation to test it (same wrench)
+    depth_err_m: 0.05           # m, judged only this close to the depth setpoint
+    heading_err_deg: 5.0        # deg, ... and to the heading setpoint
+    min_depth_m: 0.3            # m, and deeper than this (the surface takes buoyancy away)
   # Default map (hardware.md 1): motor i on HAT 0x60 + (i-1)//4, MotorKit channel (i-1)%4 + 1.
   # polarity -1 where the wiring reverses a motor (found with the motor test tool).
   wiring:

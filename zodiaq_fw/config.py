@@ -191,6 +191,14 @@ class MotorMonitorConfig:
             max=1.0,
         ),
     )
+    explained_min: float = field(
+        default=0.5,
+        metadata=_meta(
+            doc="share of the residual's variation the dead motor's fit must explain",
+            gt=0.0,
+            lt=1.0,
+        ),
+    )
     significance: float = field(
         default=3.0,
         metadata=_meta(

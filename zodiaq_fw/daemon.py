@@ -217,6 +217,7 @@ def monitor_params(cfg: Config) -> MonitorParams:
         settle_s=m.settle_s,
         beta_suspect=m.beta_suspect,
         beta_dead=m.beta_dead,
+        explained_min=m.explained_min,
         significance=m.significance,
         probe_s=m.probe_s,
         depth_err_m=m.depth_err_m,

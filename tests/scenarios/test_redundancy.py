@@ -8,6 +8,7 @@ true_heading_deg), so each can be recomputed from the run's log.
 
 from __future__ import annotations
 
+import json
 import math
 from functools import cache
 from pathlib import Path
@@ -87,6 +88,31 @@ def speed_mps(log: dict[str, np.ndarray], from_s: float, heading_deg: float = 0.
     return float(moved / (t[-1] - t[i0]))
 
 
+def monitor_declared(summary: dict[str, Any]) -> list[tuple[float, int]]:
+    """(t_s, motor) of each motor the failed-motor monitor declared failed (the event log)."""
+    events = Path(summary["log"]).parent / "events.jsonl"
+    found = []
+    for line in events.read_text().splitlines():
+        event = json.loads(line)
+        if event["kind"] == "monitor" and "motor" in event:
+            found.append((float(event["t_s"]), int(event["motor"])))
+    return found
+
+
+def monitor_figures(
+    summary: dict[str, Any], log: dict[str, np.ndarray]
+) -> tuple[list[tuple[float, int]], float, float, float, float, float]:
+    """The undeclared M5 run's figures: what the monitor declared, seconds from the first tick
+    of the +x command (M5 driven hard) to its first declaration (inf: none), the speed from
+    10 s and over the last 60 s (m/s), the depth (m) and heading (deg) errors from 10 s."""
+    declared = monitor_declared(summary)
+    driven_s = float(log["t_s"][np.argmax(log["accel_x_mps2"] > 0.0)])
+    found_after_s = declared[0][0] - driven_s if declared else math.inf
+    depth, heading = held_errors(log, 10.0)
+    end_v = speed_mps(log, float(log["t_s"][-1]) - 60.0)
+    return declared, found_after_s, speed_mps(log, 10.0), end_v, depth, heading
+
+
 def held_errors(log: dict[str, np.ndarray], from_s: float) -> tuple[float, float]:
     """Largest |true depth - depth setpoint| (m) and |true heading - heading setpoint| (deg)
     from from_s on, over the ticks where each setpoint is held."""
@@ -110,6 +136,34 @@ def test_redundancy_experiment_m5_declared(seed: int) -> None:
     assert np.all(m5["thr_5"][m5["t_s"] > 2.0] == 0.0), "M5 is left out once declared"
     depth, heading = held_errors(m5, 10.0)
     assert depth <= 0.03 and heading <= 5.0, (depth, heading)
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_redundancy_experiment_m5_found_by_the_monitor(seed: int) -> None:
+    """The same with M5 NOT declared: the online monitor (motors.monitor) finds it within 60 s
+    of driving it hard, declares nothing else, and the ft allocator then leaves it out."""
+    summary, log = run("straight", seed, failed=(5,))
+    declared, found_after_s, v, _, depth, heading = monitor_figures(summary, log)
+    assert [m for _, m in declared] == [5], f"want M5 declared, got {declared}"
+    assert found_after_s <= 60.0, f"want within 60 s of driving M5, got {found_after_s:.1f} s"
+    assert int(log["failed_mask"][-1]) == 1 << 4, "M5 (bit 4) is reported failed, no other"
+    after = log["t_s"] > declared[0][0] + 0.2
+    assert np.all(log["thr_5"][after] == 0.0), "M5 is left out once found"
+    assert v >= 0.028, f"want >= 0.028 m/s from 10 s, got {v:.4f}"
+    assert depth <= 0.03 and heading <= 5.0, (depth, heading)
+
+
+HEALTHY_2H_CONFIG = (("safety", "endurance_s", 8000), ("safety", "endurance_hard_s", 8400))
+
+
+def test_the_monitor_flags_nothing_on_a_healthy_robot_over_two_hours() -> None:
+    """Two hours of straight legs, the square's legs, depth steps, turns, DIRECT and holds on a
+    robot drawn as built (hw_sim/scenarios/monitor-healthy-2h.yaml), ft allocation."""
+    summary, log = run("monitor-healthy-2h", 1, config=HEALTHY_2H_CONFIG)
+    assert summary["sim_s"] >= 7200.0 - 1.0, summary["sim_s"]
+    assert monitor_declared(summary) == [], monitor_declared(summary)
+    assert int(np.max(log["failed_mask"])) == 0, "no motor left out"
+    assert summary["failsafes"] == [], summary["failsafes"]
 
 
 @pytest.mark.parametrize("motor", range(1, 13))
@@ -149,6 +203,14 @@ def test_a_lost_hat(hat: str, action: str) -> None:
 def figures(seeds: tuple[int, ...] = SEEDS) -> None:
     """The issue's figures for both allocators (not a test: python -m tests.scenarios.
     test_redundancy). Speeds along the mission x from 10 s; errors from 10 s on."""
+    for seed in seeds:
+        summary, log = run("straight", seed, failed=(5,))
+        declared, after_s, v, end_v, depth, heading = monitor_figures(summary, log)
+        print(
+            f"ft    seed {seed}: M5 failed, not declared: monitor declared {declared}, "
+            f"{after_s:.1f} s after driving it; {v:.4f} m/s from 10 s, {end_v:.4f} m/s over "
+            f"the last 60 s; depth err {depth:.4f} m, heading err {heading:.2f} deg"
+        )
     for allocation in ("pairs", "ft"):
         for seed in seeds:
             _, full = run("straight", seed, allocation)

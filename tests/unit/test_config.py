@@ -861,3 +861,27 @@ def test_the_camera_section_may_be_left_out(tmp_path: Path) -> None:
     del data["camera"]
     cfg = load_config(write_yaml(tmp_path, data))
     assert cfg.camera == CameraConfig() and cfg.camera.enabled
+
+
+def test_the_motor_monitor_section_may_be_left_out(tmp_path: Path) -> None:
+    data = shipped_data()
+    del data["motors"]["monitor"]
+    cfg = load_config(write_yaml(tmp_path, data))
+    assert cfg.motors.monitor.enabled and cfg.motors.monitor.beta_dead == 0.7
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "part"),
+    [
+        ("beta_dead", 1.5, "motors.monitor.beta_dead"),
+        ("probe_s", 0.2, "motors.monitor.probe_s"),
+        ("beta_suspect", 0.9, "motors.monitor.beta_suspect: above beta_dead"),
+    ],
+)
+def test_motor_monitor_thresholds_are_checked(
+    tmp_path: Path, key: str, value: float, part: str
+) -> None:
+    data = shipped_data()
+    data["motors"]["monitor"][key] = value
+    got = error_of(lambda: load_config(write_yaml(tmp_path, data)))
+    assert part in got, f"want {part!r} in {got!r}"

@@ -42,15 +42,21 @@ def _cells(path: Path, line: int) -> dict[str, str]:
     return dict(zip(lines[0].split(","), lines[line].split(","), strict=True))
 
 
-def test_columns_are_the_documented_48() -> None:
-    assert len(TELEMETRY_COLUMNS) == 48, f"want 48 columns, got {len(TELEMETRY_COLUMNS)}"
+def test_columns_are_the_documented_52() -> None:
+    assert len(TELEMETRY_COLUMNS) == 52, f"want 52 columns, got {len(TELEMETRY_COLUMNS)}"
     assert TELEMETRY_COLUMNS[10] == "thr_1" and TELEMETRY_COLUMNS[21] == "thr_12"
     assert TELEMETRY_COLUMNS[22:26] == ("temp_c", "rh_pct", "failsafes", "fs_action")
     assert TELEMETRY_COLUMNS[26] == "health_ms5837" and TELEMETRY_COLUMNS[32] == "health_modem"
     assert TELEMETRY_COLUMNS[33:36] == ("driven_mask", "tick_late_ms", "failed_mask")
     assert TELEMETRY_COLUMNS[36] == "wrench_tz_nm" and TELEMETRY_COLUMNS[40] == "unalloc_tz_nm"
     assert TELEMETRY_COLUMNS[44:47] == ("scale_depth", "scale_heading", "scale_planar")
-    assert TELEMETRY_COLUMNS[-1] == "camera_recording"
+    assert TELEMETRY_COLUMNS[47] == "camera_recording"
+    assert TELEMETRY_COLUMNS[48:] == (
+        "monitor_res_fz_n",
+        "monitor_res_tz_nm",
+        "monitor_probe",
+        "monitor_suspect",
+    )
 
 
 def test_header_is_written_and_on_disk_at_once(tmp_path: Path) -> None:
@@ -83,9 +89,9 @@ def test_row_formatting(tmp_path: Path) -> None:
             },
         )
         assert log.rows_written == 1
-    # thr_5..thr_12 empty, then rh_pct and the 24 failsafe, health, driven, late, allocation
-    # and camera columns empty.
-    want = "12.346,HOLD,1.23457,,359.988,,,,1.5e-07,,,,-0.8,0" + "," * 9 + "21.5" + "," * 26
+    # thr_5..thr_12 empty, then rh_pct and the 28 failsafe, health, driven, late, allocation,
+    # camera and monitor columns empty.
+    want = "12.346,HOLD,1.23457,,359.988,,,,1.5e-07,,,,-0.8,0" + "," * 9 + "21.5" + "," * 30
     want += '"a, b"'
     got = _disk_lines(path)[1]
     assert got == want, f"want {want!r}, got {got!r}"

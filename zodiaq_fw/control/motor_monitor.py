@@ -93,6 +93,8 @@ class MonitorParams:
     # vertical speed's noise over a block is several times the gyro's (m_eff dv/T against
     # I_zz dr/T), so heave counts less; it still tells an upper motor from a lower one.
     heave_weight: float = 0.1
+    explained_min: float = 0.5  # share of the residual's variance the dead motor's fit explains
+    drive_min: float = 0.15  # its share next to its probes (normalised, weighted): driven
     significance: float = 3.0  # standard errors a suspect's beta stands from 0, a dead one's
     # from beta_suspect
     excitation_min: float = 0.1  # rms change of a motor's share (normalised) to fit it at all
@@ -123,6 +125,7 @@ class Decision:
     runner_up_ratio: float  # its residual error over the best's
     blocks: int
     probes: int  # blocks with it left out
+    probe_loss: float = 1.0  # share of its prediction the residual lost while it was left out
 
     def note(self) -> str:
         rival = (
@@ -133,7 +136,8 @@ class Decision:
         return (
             f"M{self.motor} does nothing while driven: missing share {self.beta:.2f} of its "
             f"predicted heave and yaw, fit explains {100 * self.explained:.0f} % of the residual "
-            f"over {self.blocks} blocks ({self.probes} with it left out); {rival}"
+            f"over {self.blocks} blocks; left out for {self.probes} blocks, the residual lost "
+            f"{self.probe_loss:.2f} of its share; {rival}"
         )
 
 
@@ -197,6 +201,7 @@ class MotorMonitor:
         self._suspect = 0
         self._spoiled: dict[int, float] = {}  # motor -> when it may be probed again
         self._loss_s = 0.0  # how long the present probe has cost depth or heading a share
+        self._told = 0  # the suspect last noted while probes are off
         self._lag_shares: np.ndarray | None = None  # (12, 2) through the motors' lag
         self._lag_wrench = (0.0, 0.0)  # predicted (F_up N, tau_z N m) through it
 
@@ -389,28 +394,56 @@ class MotorMonitor:
         return fits, rss0, res.mean(axis=0)
 
     def _ranked(self, fits: dict[int, _Fit]) -> list[int]:
-        """The suspects: a fit that says dead, 'significance' standard errors from working; the
-        best (least error) first, then the rivals its error does not beat by rival_chi2 of the
-        noise variance. Empty: no suspect."""
+        """The motors whose fit the data cannot tell from the best one's (least error), best
+        first: the best, then those within rival_chi2 noise variances of its error, whatever
+        their beta (a motor stronger than its model is an explanation too). Empty unless the
+        best says dead, 'significance' standard errors from working."""
         p = self.params
-        suspects = {
-            h: f
-            for h, f in fits.items()
-            if p.beta_suspect <= f.beta <= p.beta_max and f.beta >= p.significance * f.se
-        }
-        if not suspects:
+        if not fits:
             return []
-        best = min(suspects, key=lambda h: suspects[h].rss)
-        noise = suspects[best].rss / suspects[best].dof
+        best = min(fits, key=lambda h: fits[h].rss)
+        f = fits[best]
+        if not (p.beta_suspect <= f.beta <= p.beta_max and f.beta >= p.significance * f.se):
+            return []
+        noise = f.rss / f.dof
         rivals = sorted(
-            (
-                h
-                for h, f in suspects.items()
-                if h != best and f.rss - suspects[best].rss <= p.rival_chi2 * noise
-            ),
-            key=lambda h: suspects[h].rss,
+            (h for h, g in fits.items() if h != best and g.rss - f.rss <= p.rival_chi2 * noise),
+            key=lambda h: fits[h].rss,
         )
         return [best, *rivals]
+
+    def _probe_test(self, motor: int) -> tuple[float, float, int]:
+        """The probes' own evidence: each block with `motor` left out against the blocks without
+        a probe next to it (within 3 blocks each way). Returns (the share of the motor's
+        predicted heave and yaw the residual lost when it was left out: 1 dead, 0 working;
+        the share it had next to its probes, normalised and weighted: is it driven at all;
+        the probe blocks)."""
+        p = self.params
+        weight = np.array([math.sqrt(p.heave_weight), 1.0])
+        blocks = self._blocks
+        num = den = drive = 0.0
+        count = 0
+        for k, b in enumerate(blocks):
+            if b.probe != motor:
+                continue
+            near = [
+                blocks[j]
+                for j in range(max(0, k - 3), min(len(blocks), k + 4))
+                if blocks[j].probe == 0
+            ]
+            if not near:
+                continue
+            r_near = np.mean([n.r for n in near], axis=0) * weight
+            c_near = np.mean([n.c[motor - 1] for n in near], axis=0) * weight
+            dr = r_near - b.r * weight
+            dc = c_near - b.c[motor - 1] * weight
+            num += float(dr @ dc)
+            den += float(dc @ dc)
+            drive += float(np.hypot(*c_near))
+            count += 1
+        if count == 0 or den <= 0.0:
+            return 0.0, 0.0, 0
+        return num / den, drive / count, count
 
     def _judge(self, t_s: float, notes: list[str]) -> Decision | None:
         p = self.params
@@ -420,26 +453,40 @@ class MotorMonitor:
         fits, rss0, _ = got
         ranked = self._ranked(fits)
         self._suspect = ranked[0] if ranked else (self._probe or 0)
-        if len(ranked) != 1:
-            return None  # nothing, or rivals still as good (probed next, or not separable)
-        best = ranked[0]
+        if not p.probe and ranked and ranked[0] != self._told:
+            self._told = ranked[0]
+            notes.append(
+                f"M{ranked[0]} suspected (missing share {fits[ranked[0]].beta:.2f}); not "
+                "probed or declared: the pair law cannot leave a motor out"
+            )
+        if not ranked:
+            return None
+        best, rivals = ranked[0], ranked[1:]
         fit = fits[best]
-        probes = sum(1 for b in self._blocks if b.probe == best)
+        explained = 1.0 - fit.rss / rss0 if rss0 > 0.0 else 0.0
         if fit.beta < p.beta_dead or fit.beta - p.significance * fit.se < p.beta_suspect:
             return None
-        if probes == 0:
+        if explained < p.explained_min:
             return None
+        lost, drive, probes = self._probe_test(best)
+        if probes < p.probe_blocks or lost < p.beta_dead or drive < p.drive_min:
+            return None
+        for h in rivals:  # each cleared by its own probe: it lost nothing when left out
+            h_lost, _, h_probes = self._probe_test(h)
+            if h_probes < p.probe_blocks or h_lost >= p.beta_suspect:
+                return None
         others = [(f.rss, h) for h, f in fits.items() if h != best]
         rss_next, runner = min(others) if others else (0.0, 0)
         decision = Decision(
             motor=best,
             t_s=t_s,
             beta=fit.beta,
-            explained=1.0 - fit.rss / rss0 if rss0 > 0.0 else 0.0,
+            explained=explained,
             runner_up=runner,
             runner_up_ratio=rss_next / max(fit.rss, 1e-12),
             blocks=len(self._blocks),
             probes=probes,
+            probe_loss=lost,
         )
         notes.append(decision.note())
         return decision
