@@ -74,7 +74,6 @@ def fly(
     depth = 1.0
     int_f = int_t = 0.0
     probe: tuple[int, ...] = ()
-    dead = tuple(i + 1 for i in range(N_MOTORS) if gains[i] == 0.0)
     out = Flight([], [], [])
     k_lag = 1.0 - math.exp(-DT_S / MOTOR_LAG_S)
     for n in range(int(duration_s / DT_S)):
@@ -87,7 +86,7 @@ def fly(
         tz = I_ZZ * (1.0 * -r_meas + 0.2 * int_t)
         fx = 0.3 if t >= DRIVE_AT_S else 0.0
         layers = [(0.0, 0.0, 0.0, fz), (tz, 0.0, 0.0, 0.0), (0.0, fx, 0.0, 0.0)]
-        declared = dead if out.decisions else ()
+        declared = tuple(sorted({d.motor for d in out.decisions}))  # the daemon's part
         alloc = allocate_ft(FT, layers, state, declared + probe)
         state = alloc.state
         throttles = tuple((alloc.speeds_radps / OMEGA_MAX).tolist())
@@ -135,11 +134,20 @@ def test_a_dead_motor_is_found_within_60_s_of_driving_it(motor: int) -> None:
     assert 0.7 <= found.beta <= 1.3, found
 
 
-def test_a_weak_but_working_motor_is_not_declared() -> None:
+@pytest.mark.parametrize("gain", [0.6, 0.4])
+def test_a_weak_but_working_motor_is_not_declared(gain: float) -> None:
     gains = _gains(5, 0.05)
-    gains[4] = 0.6  # 60 %: weak (the self-test's business), not failed
+    gains[4] = gain  # weak (the self-test's business), not failed
     flight = fly(gains, 240.0)
     assert flight.decisions == [], flight.decisions
+
+
+def test_a_motor_at_a_fifth_counts_as_doing_nothing() -> None:
+    """The line between weak and failed is beta_dead (0.7: a gain below 0.3)."""
+    gains = _gains(5, 0.05)
+    gains[4] = 0.2
+    flight = fly(gains, 120.0)
+    assert [d.motor for d in flight.decisions] == [5], flight.notes
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3])

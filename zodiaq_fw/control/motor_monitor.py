@@ -22,10 +22,17 @@ about 0 for a healthy one. What makes c_h vary is the mission's own change of ef
 drive) and the monitor's probes: a suspect motor is left out of the allocation for probe_s (the
 ft allocator then gives the same wrench with the others, its null space). If the suspect is dead
 the prediction loses c_h and the residual drops by as much; if it works, the residual stays
-(other motors take its share, and a dead one among them shows by its own change). A motor is
-declared failed (a Decision; the daemon acts on it as on a declared failure) only when its fit
-says dead (beta >= beta_dead) and explains most of the residual's variation, its own probe is in
-the evidence, and every rival that fits nearly as well has been probed and lost.
+(other motors take its share, and a dead one among them shows by its own change). The
+predicted wrench and shares go through the motors' first-order lag (motor_lag_s) first, or the
+loops' ripple would show as residual; heave counts heave_weight against yaw in the fits (the
+vertical speed is the noisier sensor). A motor is declared failed (a Decision; the daemon acts on
+it as on a declared failure) only when all of these hold: its fit is the best of all motors' and
+says dead (beta_dead <= beta <= beta_max, 'significance' standard errors above beta_suspect),
+explains explained_min of the residual's variation; its probes' own evidence agrees (the
+residual lost beta_dead of its share while it was left out, against the blocks next to them)
+and it was driven there (drive_min); and every rival whose fit the data cannot tell from its
+own (rival_chi2) has been probed and lost nothing. A steady residual with nothing changing to
+fit it (level_min) has the motors whose share alone would explain it probed.
 
 Judged only while the residual model holds: HOLD with no mission and no failsafe action, depth
 and heading valid and held (heading_hold), setpoints unchanged, within depth_err_m and
@@ -300,7 +307,7 @@ class MotorMonitor:
             self._end_probe(t_s)
             self._open = None  # a block holds one probe state only
         if t_s - self._quiet_since_s >= p.settle_s:
-            decision = self._accumulate(t_s, dt_s, est, wrench, throttles, notes)
+            decision = self._accumulate(t_s, dt_s, est, notes)
         if decision is None and not self._probe and t_s >= self._rest_until_s and p.probe:
             self._maybe_probe(t_s, notes)
         probe = (self._probe,) if self._probe else ()
@@ -332,13 +339,7 @@ class MotorMonitor:
         self._rest_until_s = t_s + self.params.rest_s
 
     def _accumulate(
-        self,
-        t_s: float,
-        dt_s: float,
-        est: Estimate,
-        wrench: Sequence[float],
-        throttles: Sequence[float],
-        notes: list[str],
+        self, t_s: float, dt_s: float, est: Estimate, notes: list[str]
     ) -> Decision | None:
         m = self.model
         w, r = -est.vz_mps, est.yaw_rate_radps
@@ -351,6 +352,7 @@ class MotorMonitor:
         yl, yq = m.yaw_drag
         blk.force += (up - (hl + hq * abs(w)) * w) * dt_s
         blk.torque += (tz - (yl + yq * abs(r)) * r) * dt_s
+        assert self._lag_shares is not None  # _follow_motors ran this tick
         blk.shares += self._lag_shares * dt_s
         blk.t_s = t_s
         span = t_s - blk.t0_s
@@ -498,23 +500,22 @@ class MotorMonitor:
         got = self._fits()
         if got is None:
             return
-        fits, rss0, mean = got
+        fits, _, mean = got
         probed = [b.probe for b in self._blocks if b.probe]
         order = self._ranked(fits)
-        if order:
-            pass
-        elif float(np.hypot(*mean)) >= p.level_min:
+        if not order and float(np.hypot(*mean)) >= p.level_min:
+            # A steady residual with nothing changing to fit it: the motors whose share alone,
+            # as it is now, would explain it (the probes then make the change to fit).
             last = self._blocks[-1].c * np.array([math.sqrt(p.heave_weight), 1.0])
-            zero_fit = []
+            alone = []
             for i in range(N_MOTORS):
                 c = last[i]
                 cc = float(c @ c)
                 if i + 1 in self._failed or cc < p.excitation_min**2:
                     continue
-                beta0 = float(c @ mean) / cc
-                if p.beta_dead <= beta0 <= p.beta_max:
-                    zero_fit.append((float(np.hypot(*(mean - c))), i + 1))
-            order = [h for _, h in sorted(zero_fit)]
+                if p.beta_dead <= float(c @ mean) / cc <= p.beta_max:
+                    alone.append((float(np.hypot(*(mean - c))), i + 1))
+            order = [h for _, h in sorted(alone)]
         for n, h in enumerate(order):
             enough = p.probe_blocks_best if n == 0 else p.probe_blocks
             if probed.count(h) < enough and self._spoiled.get(h, -math.inf) <= t_s:
