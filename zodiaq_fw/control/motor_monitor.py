@@ -209,6 +209,10 @@ class MotorMonitor:
         self._spoiled: dict[int, float] = {}  # motor -> when it may be probed again
         self._loss_s = 0.0  # how long the present probe has cost depth or heading a share
         self._told = 0  # the suspect last noted while probes are off
+        self._consts_of: MonitorModel | None = None  # the model _shares' constants are of
+        self._neg_gn = np.zeros((3, N_MOTORS))
+        self._quadratic = False
+        self._fitted: tuple[dict[int, _Fit], float, np.ndarray] | None = None  # this tick's
         self._lag_shares: np.ndarray | None = None  # (12, 2) through the motors' lag
         self._lag_wrench = (0.0, 0.0)  # predicted (F_up N, tau_z N m) through it
 
@@ -243,19 +247,18 @@ class MotorMonitor:
     def _shares(self, throttles: Sequence[float], roll: float, pitch: float) -> np.ndarray:
         """(12, 2) each motor's predicted (F_up, tau_z), normalised by the cap's k_f, k_q."""
         m = self.model
-        speed = np.asarray(throttles, dtype=float) * m.omega_max_radps
-        cap = m.cap_radps
-        if m.thrust_curve == "quadratic":
-            effort = speed * np.abs(speed) / (cap * cap)  # the linear model's, signed
-        else:
-            effort = speed / cap
-        up = -math.sin(pitch) * self._normals[:, 0]
-        up += math.cos(pitch) * math.sin(roll) * self._normals[:, 1]
-        up += math.cos(pitch) * math.cos(roll) * self._normals[:, 2]
-        g = np.asarray(m.gains, dtype=float)
+        if self._consts_of is not m:  # the model is replaced when a calibration is loaded
+            g = np.asarray(m.gains, dtype=float)
+            self._consts_of = m
+            self._neg_gn = -(g[:, None] * self._normals).T  # (3, 12): -g_i n_i
+            self._quadratic = m.thrust_curve == "quadratic"
+        thr = np.array(throttles, dtype=float) * (m.omega_max_radps / m.cap_radps)
+        effort = thr * np.abs(thr) if self._quadratic else thr  # the linear model's, signed
+        cp = math.cos(pitch)
+        tilt = np.array([-math.sin(pitch), cp * math.sin(roll), cp * math.cos(roll)])
         out = np.empty((N_MOTORS, 2))
-        out[:, 0] = -np.abs(effort) * up * g  # thrust -k_f |w| n_i
-        out[:, 1] = -effort * self._normals[:, 2] * g  # reaction torque -k_q w n_i
+        out[:, 0] = np.abs(effort) * (tilt @ self._neg_gn)  # thrust -k_f |w| n_i, world up
+        out[:, 1] = effort * self._neg_gn[2]  # reaction torque -k_q w n_i
         return out
 
     def step(
@@ -306,10 +309,14 @@ class MotorMonitor:
         if self._probe and t_s >= self._probe_until_s:
             self._end_probe(t_s)
             self._open = None  # a block holds one probe state only
+        self._fitted = None
         if t_s - self._quiet_since_s >= p.settle_s:
             decision = self._accumulate(t_s, dt_s, est, notes)
-        if decision is None and not self._probe and t_s >= self._rest_until_s and p.probe:
-            self._maybe_probe(t_s, notes)
+        # Probes start as a block closes (its fits just made), after the rest.
+        fitted = self._fitted
+        if decision is None and fitted is not None and not self._probe and p.probe:
+            if t_s >= self._rest_until_s:
+                self._maybe_probe(t_s, notes, fitted)
         probe = (self._probe,) if self._probe else ()
         return MonitorStep(probe, self._residual, self._suspect, tuple(notes), decision)
 
@@ -449,7 +456,7 @@ class MotorMonitor:
 
     def _judge(self, t_s: float, notes: list[str]) -> Decision | None:
         p = self.params
-        got = self._fits()
+        got = self._fitted = self._fits()
         if got is None:
             return None
         fits, rss0, _ = got
@@ -493,13 +500,12 @@ class MotorMonitor:
         notes.append(decision.note())
         return decision
 
-    def _maybe_probe(self, t_s: float, notes: list[str]) -> None:
+    def _maybe_probe(
+        self, t_s: float, notes: list[str], got: tuple[dict[int, _Fit], float, np.ndarray]
+    ) -> None:
         """Start the next probe: the regression's untested suspects and rivals first, else (a
         steady residual with no change to fit) the motors whose share alone would explain it."""
         p = self.params
-        got = self._fits()
-        if got is None:
-            return
         fits, _, mean = got
         probed = [b.probe for b in self._blocks if b.probe]
         order = self._ranked(fits)
