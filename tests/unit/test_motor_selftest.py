@@ -22,6 +22,7 @@ from zodiaq_fw.control.missions import (
     MotorSelfTest,
 )
 from zodiaq_fw.control.modes import Mode
+from zodiaq_fw.control.motor_monitor import MotorMonitor
 from zodiaq_fw.control.motor_selftest import (
     END_WINDOW_S,
     Model,
@@ -33,7 +34,7 @@ from zodiaq_fw.control.motor_selftest import (
 )
 from zodiaq_fw.control.pilot import Pilot
 from zodiaq_fw.control.safety import Action, FailsafeKind, Snapshot
-from zodiaq_fw.daemon import Daemon, pilot_params
+from zodiaq_fw.daemon import Daemon, monitor_model, monitor_params, pilot_params
 from zodiaq_fw.geometry import face_normals_rule
 from zodiaq_fw.hal import read_motor_cal, save_motor_cal
 from zodiaq_fw.link.commands import (
@@ -302,6 +303,7 @@ def _daemon(tmp_path: Path, text: str | None) -> tuple[Daemon, list[tuple[str, s
     logged: list[tuple[str, str, str]] = []
     daemon.cfg, daemon.motor_cal, daemon.motors = cfg, MotorCal(), _Motors()  # type: ignore[assignment]
     daemon.pilot = Pilot(pilot_params(cfg))
+    daemon.monitor = MotorMonitor(monitor_model(cfg), monitor_params(cfg))
     daemon._event = lambda kind, msg, level="info", **_: logged.append((kind, msg, level))  # type: ignore[method-assign]
     return daemon, logged
 
@@ -318,6 +320,7 @@ def test_the_daemon_loads_the_calibration_into_the_driver_and_the_allocator(
     nominal = pilot_params(daemon.cfg).ft
     assert nominal is not None
     assert ft.thrust_cols[:, 10] == pytest.approx(0.6 * nominal.thrust_cols[:, 10])
+    assert daemon.monitor.model.gains == cal.gains, "the failed-motor monitor predicts with them"
     ((kind, msg, level),) = logged
     assert kind == "selftest" and level == "info" and "reversed M3" in msg and "0.60" in msg
 
