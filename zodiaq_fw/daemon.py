@@ -925,6 +925,7 @@ class Daemon:
                 runner_up_ratio=round(d.runner_up_ratio, 2),
                 blocks=d.blocks,
                 probes=d.probes,
+                probe_loss=round(d.probe_loss, 3),
             )
             self.helm.failed_motors = self.helm.failed_motors | {motor}
 
