@@ -125,7 +125,7 @@ safety:                         # failsafes; each names its cause in the status 
   endurance_hard_s: 3600.0      # s since leaving IDLE -> motors off; more than endurance_s
   sensor_lost_s: 1.0            # s without a valid depth/IMU sample -> depth_sensor_lost/imu_lost
   loop_stall_s: 1.0             # s without a control tick -> the watchdog thread stops the motors
-  surface_depth_m: 0.1          # m, SURFACE rises to this depth and holds it (depth control only)
+  surface_depth_m: 0.1          # m, SURFACE rises to this depth and holds it (and the heading it began with)
   blind_ascent_throttle: 0.5    # upward-pushing motors surfacing without depth; <= motors.cap
   blind_ascent_s: 120.0         # s, longest blind ascent before the motors stop
   max_accel_s: 120.0            # s, an accel command without a duration ends after this

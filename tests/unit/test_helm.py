@@ -142,7 +142,8 @@ def test_a_leak_surfaces_refuses_dives_and_stays_until_cleared() -> None:
     h = holding()
     sp = h.step(1.0, est(), snap(1.0, hull_rh_pct=90.0))
     assert [(f.kind, f.action) for f in h.firings] == [(FailsafeKind.LEAK, Action.SURFACE)]
-    assert (sp.mode, sp.depth_m, sp.heading_hold) == (Mode.SURFACE, CFG.surface_depth_m, False)
+    want = (Mode.SURFACE, CFG.surface_depth_m, True, 30.0)
+    assert (sp.mode, sp.depth_m, sp.heading_hold, sp.heading_deg) == want, "heading held up"
     for cmd in (DepthCommand(2.0), AccelCommand(0.01, 0.0), HoldCommand(), HeadingCommand(5.0)):
         got = h.execute(cmd, 2.0, est(), snap(2.0, hull_rh_pct=90.0))
         assert got is NakReason.FAILSAFE_ACTIVE, f"{cmd}: want FAILSAFE_ACTIVE, got {got}"
@@ -187,6 +188,14 @@ def test_depth_back_during_a_blind_ascent_surfaces_with_depth_control() -> None:
     h.step(1.0, est(2.0, depth_ok=False), snap(1.0, depth_age_s=1.0))
     sp = h.step(30.0, est(1.2), snap(30.0))
     assert (sp.mode, sp.depth_m) == (Mode.SURFACE, CFG.surface_depth_m)
+
+
+def test_a_failsafe_surfacing_without_a_valid_heading_leaves_it_free() -> None:
+    h = holding()
+    no_imu = est(heading_deg=200.0, heading_ok=False)  # a stale heading is not held
+    sp = h.step(1.0, no_imu, snap(1.0, hull_rh_pct=90.0))
+    assert (sp.mode, sp.heading_hold) == (Mode.SURFACE, False), sp
+    assert not h.step(2.0, est(), snap(2.0, hull_rh_pct=90.0)).heading_hold, "lost once: free"
 
 
 def test_imu_lost_keeps_depth_but_no_heading_or_planar_motion() -> None:

@@ -235,8 +235,23 @@ def test_surface(from_hold: bool) -> None:
     assert sp.mode is Mode.SURFACE, f"want SURFACE, got {sp.mode}"
     # The cascade's speed limit makes the rise; the setpoint is the depth held at the top.
     assert sp.depth_m == 0.1, f"want the surface depth 0.1 m, got {sp.depth_m}"
-    assert not sp.heading_hold, "want heading free while surfacing"
+    assert sp.heading_hold and sp.heading_deg == 123.0, f"want 123 deg held on the way up: {sp}"
     assert (sp.accel_x_mps2, sp.accel_y_mps2) == (0.0, 0.0), f"want no planar accel, got {sp}"
+    # Already surfacing, a second SURFACE keeps the heading it began with.
+    assert modes.apply(SurfaceCommand(), 2.0, 1.4, 100.0) is None
+    assert modes.setpoints(2.0, 100.0).heading_deg == 123.0
+
+
+def test_surface_without_a_heading_leaves_it_free() -> None:
+    modes = _holding(1.5, 123.0)
+    assert modes.apply(SurfaceCommand(), 1.0, 1.5, math.nan) is None
+    sp = modes.setpoints(1.0, None)
+    assert (sp.mode, sp.heading_hold) == (Mode.SURFACE, False), sp
+    # Surfacing with a heading that is lost on the way: free from then on, even once it is back.
+    modes = _holding(1.5, 123.0)
+    modes.apply(SurfaceCommand(), 1.0, 1.5, 123.0)
+    modes.drop_heading()
+    assert not modes.setpoints(2.0, 150.0).heading_hold, "want the stale heading not held"
 
 
 def test_hold_after_surface_holds_where_the_robot_is() -> None:

@@ -265,6 +265,23 @@ def test_failed_motors_are_never_driven_and_the_wrench_is_the_plants(ft: bool) -
     assert total[3] == pytest.approx(-out.depth_force_n, abs=0.02 * abs(out.depth_force_n))
 
 
+@pytest.mark.parametrize("ft", [False, True])
+def test_surface_rises_on_a_share_of_the_heave_and_holds_the_heading(ft: bool) -> None:
+    """Far below the top SURFACE asks for at most authority_margin (0.8) of the heave the failed
+    set gives, so the heading (held, the next layer) keeps room: here a HAT's four are gone."""
+    pilot = _pilot(ft)
+    pilot.set_failed([5, 6, 7, 8])
+    up_n, _, _ = pilot.axis_limits([5, 6, 7, 8])
+    sp = _setpoints(Mode.SURFACE, depth_m=0.1)  # heading 0 held
+    out = pilot.step(0.05, _estimate(1.5, 5.0), sp)
+    assert out.depth_force_n == pytest.approx(-0.8 * up_n), "want the rise cut to 0.8 of it"
+    assert out.yaw_torque_nm > 0.0, "want the heading turned back (yaw up: heading down)"
+    if ft:  # (the pair law's shares are those of all 12 motors)
+        assert out.scales[0] == 1.0 and out.scales[1] > 0.0, out.scales
+    near_top = pilot.step(0.05, _estimate(0.2, 5.0), sp)
+    assert near_top.depth_force_n == pytest.approx(-0.02), "want SURFACE_HOLD_FORCE_N at the top"
+
+
 def test_reset_keeps_the_spins_so_motors_do_not_chatter() -> None:
     pilot = _pilot(ft=True)
     for _ in range(200):  # a big heading error: the allocator reverses motors for yaw

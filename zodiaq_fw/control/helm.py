@@ -199,7 +199,7 @@ class Helm:
             self.modes.idle()
         elif any(f.action is Action.SURFACE for f in self.firings):
             # On firing only: the operator may still STOP the motors afterwards.
-            self.modes.surface(est.heading_deg if est is not None else math.nan)
+            self.modes.surface(est.heading_deg if est is not None and heading_ok else math.nan)
         if action is Action.NO_HEADING or not heading_ok:
             self.modes.drop_heading()
         if self.mission is not None and est is not None:

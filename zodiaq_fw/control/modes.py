@@ -1,14 +1,15 @@
 """The mode machine that turns operator commands into setpoints.
 
 Modes: IDLE (motors off), HOLD (closed-loop depth and heading, open-loop planar acceleration in the
-mission frame), SURFACE (rise at no more than the depth speed limit to surface_depth_m and hold it
-with depth control only: heading free, no planar motion), DIRECT (per-motor throttles, e.g. the
-paper's crawling gait), BLIND (set by the helm only: surfacing with no valid depth, a fixed
-upward thrust). Motion does not run unbounded: an accel without a duration ends after
-max_accel_s, DIRECT after max_direct_s unless renewed, and no depth setpoint is deeper than
-the depth limit. The mission frame is the world turned to the heading held when HOLD was entered
-from another mode (model.md section 5: "directions of motion are determined by the initial
-orientation"). A refused command changes nothing.
+mission frame), SURFACE (rise at no more than the depth speed limit to surface_depth_m and hold it,
+holding the heading measured when SURFACE began, no planar motion; with no valid heading then, or
+once the heading is lost on the way, depth only and the heading free), DIRECT (per-motor
+throttles, e.g. the paper's crawling gait), BLIND (set by the helm only: surfacing with no
+valid depth, a fixed upward thrust). Motion does not run unbounded: an accel without a
+duration ends after max_accel_s, DIRECT after max_direct_s unless renewed, and no depth
+setpoint is deeper than the depth limit. The mission frame is the world turned to the heading
+held when HOLD was entered from another mode (model.md section 5: "directions of motion are
+determined by the initial orientation"). A refused command changes nothing.
 """
 
 from __future__ import annotations
@@ -89,6 +90,10 @@ class ModeManager:
     direct: tuple[float, ...] = field(default=(0.0,) * N_MOTORS)
     direct_until_s: float = 0.0
     turn_remaining_deg: float = 0.0
+    # SURFACE holds heading_sp_deg: it was measured when SURFACE began and the heading has been
+    # valid since (a surfacing robot that keeps its heading keeps its bearings and does not spin
+    # on the thrust of a motor set that lost a HAT).
+    surface_heading: bool = False
     note: str = ""  # what the last setpoints() call ended on its own (a timeout), for the log
     _last_heading_deg: float | None = None
 
@@ -137,11 +142,12 @@ class ModeManager:
         return None
 
     def surface(self, heading_deg: float) -> None:
-        """Enter SURFACE (also the failsafes' way up): needs depth only."""
+        """Enter SURFACE (also the failsafes' way up): needs depth only. heading_deg (nan: not
+        valid) is held on the way up; already surfacing, nothing changes."""
         if self.mode is not Mode.SURFACE:
-            self.mission_heading_deg = self.heading_sp_deg = (
-                heading_deg % 360.0 if math.isfinite(heading_deg) else self.heading_sp_deg
-            )
+            self.surface_heading = math.isfinite(heading_deg)
+            if self.surface_heading:
+                self.mission_heading_deg = self.heading_sp_deg = heading_deg % 360.0
         self.mode = Mode.SURFACE
         self.accel_xy_mps2, self.accel_until_s = (0.0, 0.0), None
         self.turn_remaining_deg = 0.0
@@ -152,7 +158,9 @@ class ModeManager:
         self.accel_xy_mps2, self.accel_until_s, self.turn_remaining_deg = (0.0, 0.0), None, 0.0
 
     def drop_heading(self) -> None:
-        """No heading source: stop planar motion and turns (depth is still held)."""
+        """No heading source: stop planar motion and turns (depth is still held); a SURFACE under
+        way leaves the heading free from now on (the one it held may be stale when it is back)."""
+        self.surface_heading = False
         self.accel_xy_mps2, self.accel_until_s, self.turn_remaining_deg = (0.0, 0.0), None, 0.0
 
     def _enter_hold(self, depth_m: float, heading_deg: float) -> None:
@@ -207,5 +215,5 @@ class ModeManager:
             accel_y_mps2=self.accel_xy_mps2[1],
             mission_heading_deg=self.mission_heading_deg,
             direct_throttles=self.direct if self.mode is Mode.DIRECT else (0.0,) * N_MOTORS,
-            heading_hold=not surfacing,
+            heading_hold=not surfacing or self.surface_heading,
         )

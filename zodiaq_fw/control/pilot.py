@@ -100,6 +100,7 @@ class Pilot:
         # rest: any spins are free now); the pair law's if there is no ft model.
         self._spins = SpinState.initial(start_spins(params.ft) if params.ft is not None else None)
         self._heave_limits = (math.inf, math.inf)  # the failed set's best, up and down (N)
+        self._heave_now = self._heave_limits  # what the present spins give of it (ft), N
         self._depth_gains = (params.depth, params.depth)  # for rising, for going deeper
         self._limits_of: object = None  # the allocator facets _follow_spins last saw
         self._axis_limits: dict[tuple[int, ...], tuple[float, float, float]] = {}
@@ -130,6 +131,8 @@ class Pilot:
         """Each cascade's rate and acceleration limits from what the allocator gives the present
         failed set (the integrals are kept)."""
         p = self.params
+        fz_up, fz_down, tz = self.axis_limits(self.failed)
+        self._heave_limits = self._heave_now = (fz_up, fz_down)
         if p.heave_drag is None or p.yaw_drag is None:
             return
         # Braking a turn needs torque against the spins that made it: motors slow down and
@@ -137,8 +140,6 @@ class Pilot:
         # pair law's yaw limit (the ft start spins give more: 0.0078 against 0.0065 N m; with
         # failed motors no more than the failed set's best).
         _, _, tz_brake = pair_axis_limits(p.mixing, self._cap_radps)
-        fz_up, fz_down, tz = self.axis_limits(self.failed)
-        self._heave_limits = (fz_up, fz_down)
         self._limit_depth(fz_up, fz_down)
         # (A turn brakes mostly on the drag, and on authority_margin of that torque: the half
         # turn overshot 0.1-0.2 deg, as-built robots' heading steps held their bars.)
@@ -193,7 +194,8 @@ class Pilot:
         present = present_limits(p.ft, self._spins)
         if present is not None:
             best_up, best_down = self._heave_limits
-            self._limit_depth(min(best_up, present[0]), min(best_down, present[1]))
+            self._heave_now = (min(best_up, present[0]), min(best_down, present[1]))
+            self._limit_depth(*self._heave_now)
 
     def reset(self) -> None:
         """Loops reset; the allocator's spins are kept (resetting them could reverse motors that
@@ -224,10 +226,7 @@ class Pilot:
         depth_error_m = sp.depth_m - est.depth_m
         self.depth_axis.gains = self._depth_gains[depth_error_m > 0.0]
         depth_force_n = self.depth_axis.update(depth_error_m, est.vz_mps, dt_s, self._granted[0])
-        at_top = sp.mode is Mode.SURFACE and est.depth_m < sp.depth_m + SURFACE_NEAR_M
-        depth_limited = at_top and depth_force_n < -SURFACE_HOLD_FORCE_N
-        if depth_limited:
-            depth_force_n = -SURFACE_HOLD_FORCE_N
+        depth_force_n, depth_limited = self._surface_force(sp, est, depth_force_n)
         # Yaw grows counter-clockwise, compass heading clockwise: the yaw error is minus the
         # heading error, taken the short way round.
         yaw_error_rad = -math.radians(wrap_deg(sp.heading_deg - est.heading_deg))
@@ -264,6 +263,27 @@ class Pilot:
             wrench=wrench,
             unallocated=(hz - tz, dx + px - fx, dy + py - fy, dz + pz - fz),
         )
+
+    def _surface_force(self, sp: Setpoints, est: Estimate, force_n: float) -> tuple[float, bool]:
+        """The depth force (N, down positive) SURFACE asks for, and whether it was cut.
+
+        Near the top: up at most SURFACE_HOLD_FORCE_N. On the way up: within authority_margin of
+        the heave the allocator gives each way now (the failed set's, with ft its present
+        spins'). The rate loop alone would ask for several times
+        what the motors give whenever the speed is off its setpoint (15 kg at 1/s against 0.03
+        m/s is 0.4 N), and the depth layer, allocated first, would then take every motor and
+        leave the heading none, for the ten seconds and more a rise from rest takes on eight
+        motors (a lost HAT): the heading wandered 20 deg. The cut costs the rise nothing once it
+        cruises (its speed limit is what that share holds against the drag)."""
+        if sp.mode is not Mode.SURFACE:
+            return force_n, False
+        if est.depth_m < sp.depth_m + SURFACE_NEAR_M:
+            up_n, down_n = SURFACE_HOLD_FORCE_N, math.inf
+        else:
+            margin = self.params.authority_margin
+            up_n, down_n = (margin * f for f in self._heave_now)
+        cut = max(-up_n, min(down_n, force_n))
+        return cut, cut != force_n
 
     def _allocate(
         self, layers: list[tuple[float, float, float, float]]
