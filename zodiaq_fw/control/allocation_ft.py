@@ -655,13 +655,15 @@ def can_hold(
 ) -> bool:
     """Whether the motors not failed still give +-force_n of heave and, beside it, +-torque_nm of
     yaw (N, N m): each of the four sign pairs gets its whole share as layers [heave, yaw] in the
-    zonotope of the pair law's spins. Those spins are where the allocator starts and it reverses
-    a motor only when that wins, so what they give the allocator gives (a safe answer, cheap
-    enough for when the failed set changes, not for every tick)."""
+    zonotope of start_spins for the failed set, the spins with the most heave both ways that
+    single reversals from the pair law's reach (the allocator reverses one motor at a time, when
+    that wins, and depth is its first layer). Not the pair law's spins themselves: with M5..M8
+    gone they give no yaw at all beside 0.02 N of heave, where start_spins give 0.0043 N m
+    (some 10 ms: when the failed set changes, not for every tick)."""
     bound = np.ones(N_MOTORS)
     for motor in failed_motors:
         bound[int(motor) - 1] = 0.0
-    z = _zonotope(model, SpinState.initial().spins, bound)
+    z = _zonotope(model, start_spins(model, failed_motors), bound)
     for heave in (force_n, -force_n):
         for yaw in (torque_nm, -torque_nm):
             steps = np.array([[0.0, 0.0, 0.0, heave], [yaw, 0.0, 0.0, 0.0]]) / model.row_scale
