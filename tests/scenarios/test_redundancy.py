@@ -1,7 +1,9 @@
 """Issue 10 in the simulator: the fault-tolerant allocator uses the 12 motors' redundancy.
 
 Each scenario runs with `control.allocation: ft` put into its `config:` (the shipped default is
-the pair law); the plant's failed motors and a MOTOR_STATE command are added where a case asks.
+the pair law, which a lost HAT's surfacing is also run with); the plant's failed motors and a
+MOTOR_STATE command are added where a case asks. `python -m tests.scenarios.test_redundancy
+[hats]` prints the issue's figures (the lost HAT's with `hats`).
 Figures come from the plant's true state in the telemetry CSV (true_x_m, true_depth_m,
 true_heading_deg), so each can be recomputed from the run's log.
 """
@@ -112,38 +114,88 @@ def test_redundancy_experiment_m5_declared(seed: int) -> None:
     assert depth <= 0.03 and heading <= 5.0, (depth, heading)
 
 
-@pytest.mark.parametrize("motor", range(1, 13))
-def test_square_with_any_one_motor_failed(motor: int) -> None:
-    summary, log = run("square", 1, failed=(motor,), declared=(motor,))
+def _square_one_failed(motor: int, seed: int) -> None:
+    summary, log = run("square", seed, failed=(motor,), declared=(motor,))
     depth, heading = held_errors(log, 10.0)
-    assert depth <= 0.03 and heading <= 6.0, f"M{motor}: {depth:.4f} m, {heading:.2f} deg"
+    assert depth <= 0.03 and heading <= 6.0, (
+        f"M{motor} seed {seed}: want depth <= 3 cm, heading <= 6 deg; "
+        f"got {100 * depth:.2f} cm, {heading:.2f} deg"
+    )
     assert summary["max_throttle"] <= 0.8 + 1e-9
     assert np.all(log[f"thr_{motor}"][log["t_s"] > 2.0] == 0.0), "a failed motor is never driven"
 
 
-@pytest.mark.parametrize("hat", sorted(HATS))
-@pytest.mark.parametrize("action", ["surface", "continue"])
-def test_a_lost_hat(hat: str, action: str) -> None:
-    """A HAT unplugged at 30 s for good (1.5 m deep): its four motors are left out. With
-    hat_lost_action: continue and eight motors that can still hold (HATs 0x60 and 0x62), depth
-    and heading hold on; else the robot surfaces (SURFACE leaves the heading free, by design)
-    without sinking first, and ends within 5 cm of where SURFACE ends."""
+@pytest.mark.parametrize("motor", range(1, 13))
+def test_square_with_any_one_motor_failed(motor: int) -> None:
+    """The issue's bar on seed 1: any single motor failed and declared, the square path holds
+    depth within 3 cm and heading within 6 deg."""
+    _square_one_failed(motor, 1)
+
+
+@pytest.mark.parametrize("seed", SEEDS[1:])
+@pytest.mark.parametrize("motor", range(1, 13))
+def test_square_with_any_one_motor_failed_seeds_2_to_5(motor: int, seed: int) -> None:
+    """The same bar on the other four seeds: 48 runs of the 175 s square (the slowest test of
+    this module; seed 1 is the one above): 17-21 s each, about 14 minutes on one core, measured
+    with the machine's 2 cores at a load average of 5."""
+    _square_one_failed(motor, seed)
+
+
+def _hat_lost(
+    hat: str, action: str, seed: int, allocation: str
+) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     config = (("safety", "hat_lost_action", action),)
-    summary, log = run("failsafe-motor-hat-lost", 1, config=config, hat=hat)
+    return run("failsafe-motor-hat-lost", seed, allocation, config=config, hat=hat)
+
+
+HAT_LOST_AT_S = 30.0  # the scenario's fault
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("hat", sorted(HATS))
+@pytest.mark.parametrize(
+    ("allocation", "action"), [("ft", "surface"), ("ft", "continue"), ("pairs", "surface")]
+)
+def test_a_lost_hat(allocation: str, action: str, hat: str, seed: int) -> None:
+    """A HAT unplugged at 30 s for good (1.5 m deep): its four motors are left out. With
+    hat_lost_action: continue the daemon flies on where the other eight still hold
+    (allocation_ft.can_hold with daemon.py's HOLD_FORCE_N and HOLD_TORQUE_NM: every HAT's), and
+    depth and heading hold within 5 cm and 10 deg. With surface (the shipped action; with the
+    pair law too, the shipped allocation, which only zeroes the lost motors' throttles) the
+    robot surfaces without sinking first, holding the heading it had when SURFACE began within
+    10 deg all the way up, and ends within 5 cm of where SURFACE ends. 45 runs of 300 s: 7-8 s
+    each on a free core, 25 minutes in all measured at a load average of 6-7 on 2 cores."""
+    summary, log = _hat_lost(hat, action, seed, allocation)
     lost = int(log["failed_mask"][-1])
     assert lost == sum(1 << (m - 1) for m in HATS[hat]), f"failed_mask {lost:#x}"
     assert np.all(np.array([log[f"thr_{m}"][-1] for m in HATS[hat]]) == 0.0)
     (firing,) = summary["failsafes"]
     assert firing["kind"] == "motor_hat_lost", firing
-    if action == "continue" and hat != "hat1":
+    if action == "continue":
         assert firing["action"] == "NONE", firing
         depth, heading = held_errors(log, 5.0)
-        assert depth <= 0.05 and heading <= 10.0, f"{hat}: {depth:.4f} m, {heading:.2f} deg"
+        assert depth <= 0.05 and heading <= 10.0, (
+            f"{allocation} {hat} seed {seed}: want depth <= 5 cm, heading <= 10 deg; "
+            f"got {100 * depth:.2f} cm, {heading:.2f} deg"
+        )
         return
-    assert firing["action"] == "SURFACE", firing  # 0x61's eight cannot hold: surfaces anyway
-    after = log["t_s"] >= 30.0
-    assert log["true_depth_m"][after].max() <= 1.5 + 0.05, "sank after the loss"
-    assert log["true_depth_m"][-1] <= SURFACE_END_M + 0.05, log["true_depth_m"][-1]
+    assert firing["action"] == "SURFACE", firing
+    after = log["t_s"] >= HAT_LOST_AT_S
+    surfacing = np.asarray(log["mode"]) == "SURFACE"
+    assert surfacing.any() and np.all(np.isfinite(log["heading_sp_deg"][surfacing])), (
+        "want SURFACE to hold a heading setpoint"
+    )
+    assert np.ptp(log["heading_sp_deg"][surfacing]) == 0.0, "want the heading SURFACE began with"
+    _, heading = held_errors(log, HAT_LOST_AT_S)
+    assert heading <= 10.0, (
+        f"{allocation} {hat} seed {seed}: want heading <= 10 deg, got {heading:.2f}"
+    )
+    deepest = log["true_depth_m"][after].max()
+    assert deepest <= 1.5 + 0.05, (
+        f"{allocation} {hat} seed {seed}: sank to {deepest:.3f} m after the loss"
+    )
+    end = log["true_depth_m"][-1]
+    assert end <= SURFACE_END_M + 0.05, f"{allocation} {hat} seed {seed}: ends at {end:.3f} m"
 
 
 def figures(seeds: tuple[int, ...] = SEEDS) -> None:
@@ -165,5 +217,37 @@ def figures(seeds: tuple[int, ...] = SEEDS) -> None:
             )
 
 
+def hat_figures(seeds: tuple[int, ...] = SEEDS) -> None:
+    """The lost HAT's figures (python -m tests.scenarios.test_redundancy hats): continue, the
+    largest depth and heading errors from 5 s; surface, how far below 1.5 m it went after the
+    loss, where it ends, the largest heading error against the heading held, and how far it
+    fell back from the highest point it had reached (the bounce off the water line)."""
+    for allocation, action in (("ft", "continue"), ("ft", "surface"), ("pairs", "surface")):
+        for hat in sorted(HATS):
+            for seed in seeds:
+                summary, log = _hat_lost(hat, action, seed, allocation)
+                fired = summary["failsafes"][0]["action"]
+                if action == "continue" and fired == "NONE":
+                    depth, heading = held_errors(log, 5.0)
+                    print(
+                        f"{allocation:<5} {action:<8} {hat} seed {seed}: {fired}, depth err"
+                        f" {100 * depth:.2f} cm, heading err {heading:.2f} deg"
+                    )
+                    continue
+                true = log["true_depth_m"][log["t_s"] >= HAT_LOST_AT_S]
+                _, heading = held_errors(log, HAT_LOST_AT_S)
+                print(
+                    f"{allocation:<5} {action:<8} {hat} seed {seed}: {fired}, below 1.5 m"
+                    f" {100 * max(0.0, true.max() - 1.5):.2f} cm, ends {true[-1]:.3f} m,"
+                    f" fell back {100 * (true - np.minimum.accumulate(true)).max():.1f} cm,"
+                    f" heading err {heading:.2f} deg"
+                )
+
+
 if __name__ == "__main__":
-    figures()
+    import sys
+
+    if sys.argv[1:] == ["hats"]:
+        hat_figures()
+    else:
+        figures()
