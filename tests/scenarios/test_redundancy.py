@@ -22,6 +22,7 @@ from hw_sim.runner import run_scenario
 from hw_sim.scenario import SHIPPED_CONFIG, parse_scenario
 from tests.scenarios.runs import RUNS_DIR
 from zodiaq_fw.config import load_yaml
+from zodiaq_fw.control.pilot import SURFACE_NEAR_M
 from zodiaq_fw.logs import read_telemetry
 
 SEEDS = (1, 2, 3, 4, 5)
@@ -135,9 +136,8 @@ def test_square_with_any_one_motor_failed(motor: int) -> None:
 @pytest.mark.parametrize("seed", SEEDS[1:])
 @pytest.mark.parametrize("motor", range(1, 13))
 def test_square_with_any_one_motor_failed_seeds_2_to_5(motor: int, seed: int) -> None:
-    """The same bar on the other four seeds: 48 runs of the 175 s square (the slowest test of
-    this module; seed 1 is the one above): 17-21 s each, about 14 minutes on one core, measured
-    with the machine's 2 cores at a load average of 5."""
+    """The same bar on the other four seeds: 48 runs of the 175 s square (seed 1 is the one
+    above): 287 s in one process on a 2-core machine, about 14 minutes at a load average of 5."""
     _square_one_failed(motor, seed)
 
 
@@ -181,11 +181,12 @@ def test_a_lost_hat(allocation: str, action: str, hat: str, seed: int) -> None:
         return
     assert firing["action"] == "SURFACE", firing
     after = log["t_s"] >= HAT_LOST_AT_S
-    surfacing = np.asarray(log["mode"]) == "SURFACE"
-    assert surfacing.any() and np.all(np.isfinite(log["heading_sp_deg"][surfacing])), (
-        "want SURFACE to hold a heading setpoint"
+    # Rising: below the top (control/pilot.py SURFACE_NEAR_M), where the heading is let go.
+    rising = (np.asarray(log["mode"]) == "SURFACE") & (log["depth_m"] >= 0.1 + SURFACE_NEAR_M)
+    assert rising.any() and np.all(np.isfinite(log["heading_sp_deg"][rising])), (
+        "want SURFACE to hold a heading setpoint on the way up"
     )
-    assert np.ptp(log["heading_sp_deg"][surfacing]) == 0.0, "want the heading SURFACE began with"
+    assert np.ptp(log["heading_sp_deg"][rising]) == 0.0, "want the heading SURFACE began with"
     _, heading = held_errors(log, HAT_LOST_AT_S)
     assert heading <= 10.0, (
         f"{allocation} {hat} seed {seed}: want heading <= 10 deg, got {heading:.2f}"

@@ -190,6 +190,13 @@ def test_depth_back_during_a_blind_ascent_surfaces_with_depth_control() -> None:
     assert (sp.mode, sp.depth_m) == (Mode.SURFACE, CFG.surface_depth_m)
 
 
+def test_surface_lets_the_heading_go_at_the_top_for_good() -> None:
+    h = holding(1.5)
+    assert h.step(1.0, est(1.5), snap(1.0, hull_rh_pct=90.0)).heading_hold
+    assert not h.step(2.0, est(0.2), snap(2.0, hull_rh_pct=90.0)).heading_hold, "at the top"
+    assert not h.step(3.0, est(0.3), snap(3.0, hull_rh_pct=90.0)).heading_hold, "bounced back"
+
+
 def test_a_failsafe_surfacing_without_a_valid_heading_leaves_it_free() -> None:
     h = holding()
     no_imu = est(heading_deg=200.0, heading_ok=False)  # a stale heading is not held

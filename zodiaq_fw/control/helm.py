@@ -32,6 +32,7 @@ from zodiaq_fw.control.missions import (
 )
 from zodiaq_fw.control.modes import MOTION_COMMANDS, Mode, ModeManager, Setpoints
 from zodiaq_fw.control.motor_selftest import Model, SelftestReport
+from zodiaq_fw.control.pilot import SURFACE_NEAR_M
 from zodiaq_fw.control.safety import Action, FailsafeKind, Firing, Safety, Snapshot, prearm
 from zodiaq_fw.link.commands import (
     AccelCommand,
@@ -221,6 +222,16 @@ class Helm:
             self.notes.append(self.modes.note)
         sp = self._blind(now_s, est, sp)
         if not heading_ok or action is Action.NO_HEADING:
+            sp = dataclasses.replace(sp, heading_hold=False)
+        elif (
+            sp.mode is Mode.SURFACE
+            and est is not None
+            and est.depth_m < sp.depth_m + SURFACE_NEAR_M
+        ):
+            # At the top the heading is let go, for the rest of SURFACE (the robot bounces off the
+            # water line): holding it against the sensors' noise there would run the motors near
+            # the cap (0.7-0.8 throttle) beside the small upward push.
+            self.modes.drop_heading()
             sp = dataclasses.replace(sp, heading_hold=False)
         if sp.mode is Mode.IDLE:
             self.armed_since_s = None

@@ -3,7 +3,8 @@
 Modes: IDLE (motors off), HOLD (closed-loop depth and heading, open-loop planar acceleration in the
 mission frame), SURFACE (rise at no more than the depth speed limit to surface_depth_m and hold it,
 holding the heading measured when SURFACE began, no planar motion; with no valid heading then, or
-once the heading is lost on the way, depth only and the heading free), DIRECT (per-motor
+once the heading is lost on the way, depth only and the heading free; the helm lets the heading
+go at the top), DIRECT (per-motor
 throttles, e.g. the paper's crawling gait), BLIND (set by the helm only: surfacing with no
 valid depth, a fixed upward thrust). Motion does not run unbounded: an accel without a
 duration ends after max_accel_s, DIRECT after max_direct_s unless renewed, and no depth
