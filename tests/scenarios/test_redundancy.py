@@ -181,8 +181,10 @@ def test_a_lost_hat(allocation: str, action: str, hat: str, seed: int) -> None:
         return
     assert firing["action"] == "SURFACE", firing
     after = log["t_s"] >= HAT_LOST_AT_S
-    # Rising: below the top (control/pilot.py SURFACE_NEAR_M), where the heading is let go.
-    rising = (np.asarray(log["mode"]) == "SURFACE") & (log["depth_m"] >= 0.1 + SURFACE_NEAR_M)
+    # Rising: until the top (control/pilot.py SURFACE_NEAR_M), where the heading is let go.
+    surfacing = np.asarray(log["mode"]) == "SURFACE"
+    top = np.nonzero(surfacing & (log["depth_m"] < 0.1 + SURFACE_NEAR_M))[0]
+    rising = surfacing & (np.arange(len(surfacing)) < (top[0] if top.size else len(surfacing)))
     assert rising.any() and np.all(np.isfinite(log["heading_sp_deg"][rising])), (
         "want SURFACE to hold a heading setpoint on the way up"
     )
