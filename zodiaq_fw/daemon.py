@@ -1114,7 +1114,8 @@ class Daemon:
             *out.unallocated,
             *out.scales,
             int(self.camera.recording),
-            *self._monitor_out.residual,
+            # None, not NaN, before the monitor's first block (a NaN sends the row cell by cell)
+            *[r if r == r else None for r in self._monitor_out.residual],
             self._monitor_out.probe[0] if self._monitor_out.probe else 0,
             self._monitor_out.suspect,
         ]
