@@ -79,8 +79,9 @@ def turn_settle_s(seed: int, allocation: str) -> float:
 _UNMET = {
     ("depth-change-1.4m", 2): pytest.mark.xfail(
         strict=True,
-        reason="issue 10 bar not met: 42.55 s against 42 s on seed 2 (its link delivers the "
-        "command later; braking harder overshoots the as-built depth step)",
+        reason="issue 10 bar not met: 42.55 s against 42 s on seed 2 from the command's sending "
+        "(42.00 s from the robot's acceptance, 0.55 s later on every seed; 41.05-41.35 s on the "
+        "other seeds); braking harder overshoots the as-built depth step",
     )
 }
 _DEPTH_CASES = [
