@@ -159,6 +159,8 @@ def main() -> None:
         f"thread hop on the robot's bus worker: {hop_us:.0f} us of the loop's CPU each here; "
         f"firmware with its hops: {median + hops * hop_us:.0f} us/tick"
     )
+    file_us = 1e6 * runs[0][1].file_s / max(runs[0][1].ticks, 1)
+    print(f"file thread (log flushes, state files; off the loop): {file_us:.1f} us/tick")
     if factors:
         lowest, where = min(factors)
         print(f"lowest realtime factor: x{lowest} ({where})")

@@ -83,13 +83,20 @@ class _TimedCoroutine(Coroutine[Any, Any, Any]):
         return self._inner.__await__()
 
 
-class _CountingWorker:
-    """platform.worker, counting the calls through it (thread hops on the robot) and timing its
-    own mechanics as the simulator's, the job it runs as firmware."""
+class _MeteredWorker:
+    """A platform worker wrapped by the meter."""
 
     def __init__(self, inner: BusWorker, meter: TickMeter) -> None:
         self._inner = inner
         self._meter = meter
+
+    def close(self) -> None:
+        self._inner.close()
+
+
+class _CountingWorker(_MeteredWorker):
+    """platform.worker, counting the calls through it (thread hops on the robot) and timing its
+    own mechanics as the simulator's, the job it runs as firmware."""
 
     async def call(self, fn: Callable[..., T], *args: Any) -> T:
         meter = self._meter
@@ -114,16 +121,9 @@ class _CountingWorker:
             meter._close_simulator()
             timed.in_worker = False
 
-    def close(self) -> None:
-        self._inner.close()
 
-
-class _FileThread:
+class _FileThread(_MeteredWorker):
     """platform.file_worker: its calls counted as thread hops, its jobs' time as file_s."""
-
-    def __init__(self, inner: BusWorker, meter: TickMeter) -> None:
-        self._inner = inner
-        self._meter = meter
 
     async def call(self, fn: Callable[..., T], *args: Any) -> T:
         meter = self._meter
@@ -137,9 +137,6 @@ class _FileThread:
                 meter.file_s += perf_counter() - start
 
         return await self._inner.call(meter.simulator(job), *args)
-
-    def close(self) -> None:
-        self._inner.close()
 
 
 class TickMeter:
