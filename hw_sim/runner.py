@@ -43,7 +43,7 @@ from zodiaq_fw.daemon import DIVE_MARKER, Daemon
 from zodiaq_fw.drivers.nanomodem import Nanomodem
 from zodiaq_fw.hal import Platform
 from zodiaq_fw.link.delivery import Order, Outcome
-from zodiaq_fw.link.frames import Status
+from zodiaq_fw.link.frames import Report, Status
 from zodiaq_fw.link.keyfile import SequenceStore
 from zodiaq_fw.tools.surface_client import SurfaceClient
 
@@ -695,9 +695,25 @@ def link_summary(
                 "range_m": None if o.range_m is None else round(o.range_m, 2),
                 # what the reply's status said of the camera (README: Camera)
                 "camera": None if o.reply is None else _camera_word(o.reply.status),
+                # what a reply to REPORT added (link/frames.py Report)
+                "report": None
+                if o.reply is None or o.reply.report is None
+                else _report_fields(o.reply.report),
             }
             for c, o in orders
         ],
+    }
+
+
+def _report_fields(report: Report) -> dict[str, Any]:
+    """A report as the summary keeps it: failed motors, each motor's verdict and gain (self-test
+    run), the shares (None: unknown) and the suspect (0: none)."""
+    return {
+        "failed_motors": sorted(report.failed_motors),
+        "verdicts": [v.name.lower() for v, _ in report.motors],
+        "gains": [round(g, 2) for _, g in report.motors],
+        "shares": list(report.shares),
+        "suspect": report.suspect,
     }
 
 

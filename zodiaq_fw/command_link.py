@@ -41,10 +41,11 @@ from zodiaq_fw.drivers.nanomodem import Nanomodem
 from zodiaq_fw.drivers.nanomodem_protocol import PING_AIR_TIME_S, air_time_s
 from zodiaq_fw.errors import AuthError, FrameError, LinkError
 from zodiaq_fw.link.auth import ReplayGuard, Verdict
-from zodiaq_fw.link.commands import Command, NakReason
+from zodiaq_fw.link.commands import Command, NakReason, ReportCommand
 from zodiaq_fw.link.frames import (
     BROADCAST,
     MIN_COMMAND_LEN,
+    Report,
     Status,
     UndecodableCommandError,
     decode_command,
@@ -112,6 +113,7 @@ class CommandLink:
         execute: Execute,
         status: Callable[[], Status],
         save: Callable[[Callable[[int], None], int], Awaitable[None]],
+        report: Callable[[], Report] = Report,
     ) -> None:
         self.modem = modem
         self._key = key
@@ -120,6 +122,7 @@ class CommandLink:
         self._sequence = sequence
         self._execute = execute
         self._status = status
+        self._report = report  # what a reply to REPORT adds
         self._save = save  # runs the blocking sequence save (the platform's file worker)
         self._guard = ReplayGuard(sequence.load())
         self.stats = LinkStats()
@@ -202,6 +205,7 @@ class CommandLink:
             self._key,
             self._robot,
             self._guard.history(number),
+            self._report() if isinstance(cmd, ReportCommand) else None,
         )
         delay_s = pair_wait_s(len(frame)) if attempt % 2 == 0 else REPLY_DELAY_S
         return ScheduledReply(reply, seq, now_s + delay_s)

@@ -60,7 +60,7 @@ from zodiaq_fw.hal import (
     save_zero,
 )
 from zodiaq_fw.link.commands import Command, CommandLimits, NakReason
-from zodiaq_fw.link.frames import Status
+from zodiaq_fw.link.frames import MotorVerdict, Report, Status
 from zodiaq_fw.link.keyfile import SequenceStore, load_key
 from zodiaq_fw.logs import EventLog, TelemetryLog, prune_old_runs
 from zodiaq_fw.notify import SystemdNotifier
@@ -274,6 +274,8 @@ class Daemon:
         self.pilot = Pilot(pilot_params(cfg))
         self.monitor = MotorMonitor(monitor_model(cfg), monitor_params(cfg))
         self._monitor_out = MonitorStep((), (math.nan, math.nan), 0)
+        self._verdicts = Report().motors  # the last self-test's, for REPORT replies
+        self._shares: Shares = _NO_SHARES  # the closed loops' last
         self.motor_cal = MotorCal()  # in use (the config's wiring and model until one is loaded)
         self._hat_motors: dict[int, frozenset[int]] = {}  # HAT address -> its motors
         for w in cfg.motors.wiring:
@@ -485,6 +487,7 @@ class Daemon:
             execute=lambda cmd: self.execute(cmd, source="link"),
             status=self.status,
             save=self.platform.file_worker.call,
+            report=self.report,
         )
 
     async def _start_sensors(self) -> None:
@@ -632,6 +635,7 @@ class Daemon:
             self._event("selftest", f"motor self-test failed: {result}", level="warning")
             return
         cal = self.motor_cal.updated(result)
+        self._verdicts = tuple((MotorVerdict[r.verdict.upper()], r.gain) for r in result.motors)
         self._event(
             "selftest",
             f"motor self-test: {result.describe()}",
@@ -910,6 +914,7 @@ class Daemon:
         else:
             out = self.pilot.off()  # closed loops with nothing known would steer blind
         self._last_out = out
+        self._shares = out.scales if sp.mode in _CLOSED_LOOP and est is not None else _NO_SHARES
         self.estimator.throttles = out.throttles  # what the motors' stray field follows
         self._watch_motors(now, dt_s, est, sp, out)
         try:
@@ -1033,6 +1038,16 @@ class Daemon:
             camera_fault=bool(self.camera.fault),
         )
 
+    def report(self) -> Report:
+        """What a reply to REPORT adds: failed motors, the last self-test's verdicts and gains,
+        the allocator's shares while the closed loops run (else unknown), the monitor's suspect."""
+        return Report(
+            failed_motors=self._failed,
+            motors=self._verdicts,
+            shares=self._shares,
+            suspect=self._monitor_out.suspect,
+        )
+
     def _can_hold(self, hats_lost: tuple[int, ...]) -> bool:
         """Whether the motors left with these HATs lost hold depth and heading (computed once
         per failed set: it builds a zonotope; the pair law cannot leave motors out: never)."""
@@ -1127,6 +1142,11 @@ class Daemon:
         for observer in self.tick_observers:
             observer(row)
 
+
+# Modes whose closed loops allocate depth, heading and planar layers (their shares are reported).
+_CLOSED_LOOP = frozenset({Mode.HOLD, Mode.SURFACE})
+Shares = tuple[float | None, float | None, float | None]
+_NO_SHARES: Shares = (None, None, None)
 
 # driven_mask bits of motors 1..12, made once rather than every tick.
 _MOTOR_BITS = tuple(1 << i for i in range(N_MOTORS))

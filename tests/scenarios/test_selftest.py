@@ -95,6 +95,14 @@ def test_a_reversed_a_dead_and_a_weak_motor_are_found_in_one_run(seed: int) -> N
     assert (run_dir / "state" / "failed_motors").read_text().split() == ["8"]
     log = read_telemetry(s["log"])
     assert log["failed_mask"][-1] == 1 << 7  # M8 left out of the allocation from then on
+    # The surface's REPORT afterwards: the same findings, over the water.
+    (asked,) = [e for e in s["link"]["exchanges"] if e["command"] == "report"]
+    told = asked["report"]
+    assert asked["reply"] == "ACK" and told["failed_motors"] == [8], asked
+    found = {m: v for m, v in enumerate(told["verdicts"], start=1) if v != "ok"}
+    assert found == {3: "reversed", 8: "dead", 11: "weak"}, told
+    assert told["gains"][10] == pytest.approx(gain(s, 11), abs=0.025)  # in 0.05 steps
+    assert told["shares"][:2] == [1.0, 1.0] and told["suspect"] == 0, told
 
 
 def test_the_calibration_is_kept_across_a_restart(tmp_path: Path) -> None:

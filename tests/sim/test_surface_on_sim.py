@@ -38,6 +38,7 @@ from zodiaq_fw.link.commands import (
     DepthCommand,
     HoldCommand,
     NakReason,
+    ReportCommand,
     RotateCommand,
     StatusCommand,
     StopCommand,
@@ -229,6 +230,33 @@ def test_a_command_gets_its_ack_status_and_range(tmp_path: Path) -> None:
         "supply 12.1 V | range 14.2 m | 1 attempt, 1.3 s"
     )
     assert line == want, f"want {want!r}, got {line!r}"
+
+
+def test_a_report_s_longer_reply_is_waited_for_and_not_taken_for_a_slow_link(
+    tmp_path: Path,
+) -> None:
+    async def main() -> tuple[list[Order], Order, RetryTimer, float]:
+        async with pool_of(tmp_path) as pool, client_of(pool) as client:
+            polls = [await client.send(StatusCommand()) for _ in range(8)]
+            srtt_s = client.timer.srtt_s
+            assert srtt_s is not None
+            return polls, await client.send(ReportCommand()), client.timer, srtt_s
+
+    polls, order, timer, srtt_s = run(main)
+    assert all(p.attempts == 1 for p in polls)
+    # 8 short round trips: the timeout is at its 1 s floor, less than the report's reply takes
+    # (0.2 s at the robot, 0.7675 s of air time, the serial lines): waited for all the same.
+    assert timer.timeout_s == 1.0
+    assert order.outcome is Outcome.EXECUTED and order.reply is not None
+    assert (order.attempts, order.transmissions) == (1, 1), f"got {order}"
+    assert order.reply.report == frames.Report()  # the test robot's link reports the default
+    # 8-byte command "$M00708" + 8 (15), "#U08" + 8 + CR LF (14), "$U00037" + 37 (44) and
+    # "#U37" + 37 + CR LF (43) on the serial lines at 9600 Bd
+    want_s = 0.405 + 0.2 + 0.7675 + 2 * DISTANCE_M / 1500.0 + (15 + 14 + 44 + 43) * BYTE_S
+    elapsed = order.ended_s - order.submitted_s
+    assert want_s - 1e-9 <= elapsed < want_s + 0.01, f"want ~{want_s:.3f} s, got {elapsed}"
+    # The round trip learnt from it is the short replies' one, not 0.225 s longer.
+    assert timer.srtt_s == pytest.approx(srtt_s, abs=0.005)
 
 
 def test_a_refused_command_gets_its_nak(tmp_path: Path) -> None:

@@ -27,14 +27,19 @@ from zodiaq_fw.link.commands import (
     Command,
     DepthCommand,
     NakReason,
+    ReportCommand,
     StatusCommand,
     StopCommand,
     SurfaceCommand,
 )
 from zodiaq_fw.link.frames import (
     BROADCAST,
+    REPLY_LEN,
+    REPORT_REPLY_LEN,
     History,
+    MotorVerdict,
     Reply,
+    Report,
     Status,
     decode_reply,
     encode_command,
@@ -85,6 +90,7 @@ def make_link(
     executed: list[Command],
     modem: FakeModem | None = None,
     save: Save | None = None,
+    report: Callable[[], Report] = Report,
 ) -> CommandLink:
     def execute(cmd: Command) -> NakReason | None:
         executed.append(cmd)
@@ -101,6 +107,7 @@ def make_link(
         execute=execute,
         status=lambda: STATUS,
         save=save or InlineBusWorker().call,
+        report=report,
     )
 
 
@@ -162,6 +169,25 @@ def test_1000_replays_of_any_frame_get_no_answer_and_the_next_attempt_does(
     assert (reply.reason, reply.seq) == (want_reason, make_seq(1, 2)), f"got {reply}"
     assert executed == [cmd], f"want one execution, got {executed}"
     assert (link.stats.stale, link.stats.retries) == (2000, 2), f"got {link.stats}"
+
+
+def test_report_replies_carry_the_report_of_the_moment_and_the_rest_stay_short(
+    store: SequenceStore,
+) -> None:
+    now = [Report(failed_motors=frozenset({5}), suspect=0)]
+    link = make_link(store, [], report=lambda: now[0])
+    status = handle(link, cmd_frame(StatusCommand(), 1))
+    assert status is not None and len(status.frame) == REPLY_LEN
+    first = handle(link, cmd_frame(ReportCommand(), 2))
+    assert first is not None and len(first.frame) == REPORT_REPLY_LEN
+    assert decode_reply(first.frame, KEY, ROBOT).report == now[0]
+    # A retry (the first reply was lost) reports what holds when it is answered.
+    now[0] = Report(
+        failed_motors=frozenset({5, 8}), motors=((MotorVerdict.OK, 1.0),) * 12, suspect=3
+    )
+    retry = answer(link, cmd_frame(ReportCommand(), 2, 1))
+    assert retry.ack and retry.report == now[0]
+    assert answer(link, cmd_frame(DepthCommand(1.0), 3)).report is None
 
 
 def test_a_nak_is_kept_across_retries(store: SequenceStore) -> None:

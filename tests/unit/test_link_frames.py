@@ -33,6 +33,7 @@ from zodiaq_fw.link.commands import (
     MissionStartCommand,
     MotorsCommand,
     NakReason,
+    ReportCommand,
     RotateCommand,
     StatusCommand,
     StopCommand,
@@ -46,9 +47,12 @@ from zodiaq_fw.link.frames import (
     MAX_ATTEMPTS,
     NUMBER_MAX,
     REPLY_LEN,
+    REPORT_REPLY_LEN,
     SEQ_MAX,
     History,
+    MotorVerdict,
     Reply,
+    Report,
     Status,
     UndecodableCommandError,
     decode_command,
@@ -82,6 +86,7 @@ EXACT_COMMANDS: st.SearchStrategy[Command] = st.one_of(
             SurfaceCommand(),
             MissionAbortCommand(),
             ZeroDepthCommand(),
+            ReportCommand(),
         ]
     ),
     st.builds(DepthCommand, grid(0, 0xFFFF, 1000)),
@@ -109,6 +114,13 @@ STATUSES = st.builds(
     camera_fault=st.booleans(),
 )
 REASONS = st.none() | st.sampled_from(NakReason)
+REPORTS = st.builds(
+    Report,
+    failed_motors=st.frozensets(st.integers(1, 12)),
+    motors=st.tuples(*[st.tuples(st.sampled_from(MotorVerdict), grid(0, 31, 20))] * 12),
+    shares=st.tuples(*[st.none() | grid(0, 100, 100)] * 3),
+    suspect=st.integers(0, 12),
+)
 HISTORIES = st.integers(0, 8).flatmap(
     lambda known: st.builds(History, st.integers(0, (1 << known) - 1), st.just(known))
 )
@@ -172,6 +184,7 @@ def test_reply_layout_is_the_documented_one() -> None:
         (SurfaceCommand(), 8),
         (MissionAbortCommand(), 8),
         (ZeroDepthCommand(), 8),
+        (ReportCommand(), 8),
         (MissionStartCommand(MissionId.CRAWL), 9),
         (CameraCommand(CameraAction.RECORD), 9),
         (CalibrateCommand(CalibrationKind.COMPASS), 9),
@@ -695,3 +708,81 @@ def test_limits_refuse_nonsense(bad: dict[str, float]) -> None:
 def test_motors_of_refuses_motor_numbers_outside_1_12() -> None:
     with pytest.raises(ValueError, match=r"\[0, 13\]"):
         MotorsCommand.of({0: 0.1, 13: 0.1})
+
+
+# ---- the report (replies to REPORT) ----------------------------------------------------------
+
+
+@given(SEQS, REASONS, STATUSES, HISTORIES, REPORTS)
+def test_every_report_reply_round_trips(
+    seq: int, reason: NakReason | None, status: Status, history: History, report: Report
+) -> None:
+    frame = encode_reply(seq, reason is None, reason, status, KEY, ADDR, history, report)
+    got = decode_reply(frame, KEY, ADDR)
+    assert got == Reply(seq, reason is None, reason, status, history, report), got
+    assert len(frame) == REPORT_REPLY_LEN == 37
+    assert air_time_s(len(frame)) == pytest.approx(0.7675)
+
+
+def test_report_layout_is_the_documented_one() -> None:
+    report = Report(
+        failed_motors=frozenset({5, 12}),
+        motors=(
+            (MotorVerdict.OK, 1.0),
+            (MotorVerdict.OK, 0.98),
+            (MotorVerdict.REVERSED, 1.02),
+            *[(MotorVerdict.OK, 1.0)] * 4,
+            (MotorVerdict.DEAD, 0.0),
+            (MotorVerdict.OK, 1.0),
+            (MotorVerdict.OK, 1.0),
+            (MotorVerdict.WEAK, 0.61),
+            (MotorVerdict.UNCERTAIN, 1.7),
+        ),
+        shares=(1.0, 0.999, None),
+        suspect=7,
+    )
+    frame = encode_reply(SEQ, True, None, Status(1.0, 90.0, 1, 0, 12.0), KEY, ADDR, report=report)
+    # failed 0x0810 (M5, M12); verdict << 5 | gain / 0.05: ok 1.0 = 0x34, ok 0.98 = 0x34 (20),
+    # reversed 1.02 = 0x94, dead 0 = 0x60, weak 0.61 = 0x4c (12), uncertain 1.7 = 0xbf (31, the
+    # most); shares floor(percent): 100, 99, unknown 0xff; suspect 7
+    block = bytes.fromhex("0810343494343434346034344cbf6463ff07")
+    assert frame[REPLY_LEN - 4 : -4] == block, frame[REPLY_LEN - 4 : -4].hex()
+
+
+def test_a_short_reply_has_no_report_and_a_long_one_is_checked() -> None:
+    status = Status(1.0, 90.0, 1, 0, 12.0)
+    assert decode_reply(encode_reply(SEQ, True, None, status, KEY, ADDR), KEY, ADDR).report is None
+
+    def reply_with(block: bytes) -> bytes:
+        body = encode_reply(SEQ, True, None, status, KEY, ADDR)[:-4] + block
+        return body + compute_tag(KEY, ADDR, body)
+
+    good = bytes.fromhex("0000" + "20" * 12 + "646464" + "00")
+    assert decode_reply(reply_with(good), KEY, ADDR).report == Report(
+        motors=((MotorVerdict.OK, 0.0),) * 12, shares=(1.0, 1.0, 1.0)
+    )
+    bad = {
+        "failed mask beyond M12": bytes.fromhex("1000") + good[2:],
+        "suspect 13": good[:-1] + bytes([13]),
+        "verdict 6": good[:2] + bytes([6 << 5]) + good[3:],
+        "share 101 %": good[:14] + bytes([101]) + good[15:],
+    }
+    for what, block in bad.items():
+        with pytest.raises(FrameError):
+            decode_reply(reply_with(block), KEY, ADDR)
+            pytest.fail(f"{what} accepted")
+
+
+def test_a_report_that_cannot_be_framed_is_refused() -> None:
+    status = Status(1.0, 90.0, 1, 0, 12.0)
+    for report in (
+        Report(failed_motors=frozenset({13})),
+        Report(suspect=13),
+        Report(motors=((MotorVerdict.OK, 1.0),) * 11),
+    ):
+        with pytest.raises(ValueError):
+            encode_reply(SEQ, True, None, status, KEY, ADDR, report=report)
+    # Out-of-range gains and shares are clamped, not refused: a report always goes out.
+    odd = Report(motors=((MotorVerdict.WEAK, math.nan),) * 12, shares=(1.5, -0.2, math.inf))
+    got = decode_reply(encode_reply(SEQ, True, None, status, KEY, ADDR, report=odd), KEY, ADDR)
+    assert got.report == Report(motors=((MotorVerdict.WEAK, 0.0),) * 12, shares=(1.0, 0.0, None))

@@ -53,6 +53,7 @@ SAMPLES = {
     "clear": "clear",
     "calibrate": "calibrate compass",
     "motor-state": "motor 5 failed",
+    "report": "report",
     "emergency": "emergency",
 }
 

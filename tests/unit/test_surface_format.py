@@ -10,11 +10,18 @@ from zodiaq_fw.link.commands import (
     DepthCommand,
     HeadingCommand,
     NakReason,
+    ReportCommand,
     StatusCommand,
     ZeroDepthCommand,
 )
 from zodiaq_fw.link.delivery import Dispatcher, Order, Outcome
-from zodiaq_fw.tools.surface_client import SurfaceClient, format_status, order_line, queue_lines
+from zodiaq_fw.tools.surface_client import (
+    SurfaceClient,
+    format_report,
+    format_status,
+    order_line,
+    queue_lines,
+)
 
 STATUS = frames.Status(depth_m=1.5, heading_deg=359.99, mode=1, failsafes=0, supply_v=12.04)
 
@@ -45,6 +52,27 @@ def test_executed_line_with_status_range_and_time() -> None:
         "supply 12.0 V | range 14.2 m | 1 attempt, 2.4 s"
     )
     assert order_line(o) == want, order_line(o)
+
+
+def test_a_report_line_names_the_failed_motors_the_self_test_s_findings_and_the_shares() -> None:
+    v = frames.MotorVerdict
+    found = [(v.OK, 1.0)] * 12
+    found[2], found[7], found[10] = (v.REVERSED, 1.0), (v.DEAD, 0.0), (v.WEAK, 0.6)
+    report = frames.Report(frozenset({8, 5}), tuple(found), (1.0, 0.99, None), suspect=3)
+    reply = frames.Reply(frames.make_seq(3, 1), True, None, STATUS, report=report)
+    o = order(ReportCommand(), Outcome.EXECUTED, reply=reply, range_m=14.22, ended_s=12.4)
+    want = (
+        "failed M5 M8 selftest M3 reversed, M8 dead, M11 weak 0.60, the rest ok shares depth "
+        "100 % heading 99 % planar unknown suspect M3"
+    )
+    assert format_report(report) == want
+    assert f"supply 12.0 V | {want} | range 14.2 m" in order_line(o), order_line(o)
+    assert format_report(frames.Report()) == (
+        "failed none selftest not run shares depth unknown heading unknown planar unknown "
+        "suspect none"
+    )
+    healthy = frames.Report(motors=((v.OK, 1.0),) * 12, shares=(1.0, 1.0, 1.0))
+    assert "selftest all ok shares depth 100 % heading 100 % planar 100 %" in format_report(healthy)
 
 
 def test_refused_line_names_the_reason() -> None:

@@ -26,6 +26,7 @@ from zodiaq_fw.link.commands import (
     MotorsCommand,
     MotorStateCommand,
     MotorStateKind,
+    ReportCommand,
     RotateCommand,
     StatusCommand,
     StopCommand,
@@ -46,6 +47,7 @@ CRAWL = MotorsCommand.of({6: -0.5, 8: -0.5, 10: 0.5, 12: 0.5})
 
 GOOD = [
     ("status", StatusCommand()),
+    ("report", ReportCommand()),
     ("hold", HoldCommand()),
     ("stop", StopCommand()),
     ("surface", SurfaceCommand()),

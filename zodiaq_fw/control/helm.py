@@ -50,6 +50,7 @@ from zodiaq_fw.link.commands import (
     MotorStateCommand,
     MotorStateKind,
     NakReason,
+    ReportCommand,
     RotateCommand,
     StatusCommand,
     StopCommand,
@@ -127,7 +128,7 @@ class Helm:
     ) -> NakReason | None:
         """Carry out one command; returns the refusal reason (then nothing changed)."""
         match cmd:
-            case StatusCommand():
+            case StatusCommand() | ReportCommand():
                 return None
             case ClearCommand():
                 cleared, kept = self.safety.clear(snap)

@@ -23,6 +23,7 @@ Values travel as big-endian scaled integers:
 | CLEAR         | 14 | - (unlatch failsafes whose cause is gone)          | 0         |
 | CALIBRATE     | 15 | CalibrationKind, uint8                             | 1         |
 | MOTOR_STATE   | 16 | motor 1..12, uint8; MotorStateKind, uint8          | 2         |
+| REPORT        | 17 | - (its reply adds frames.Report)                   | 0         |
 
 ROTATE uses 0.1 deg, not 0.01 deg: an int16 of 0.01 deg spans only +-327.67 deg, short of the
 +-720 deg a rotation may ask for (the heading sensor resolves 1/16 deg anyway).
@@ -76,6 +77,7 @@ class CommandId(IntEnum):
     CLEAR = 14
     CALIBRATE = 15
     MOTOR_STATE = 16
+    REPORT = 17
 
 
 # Commands that jump the console's queue and preempt a command being retried (link/delivery.py);
@@ -325,6 +327,14 @@ class StatusCommand(_NoArgs):
     """Ask for a reply (every reply carries the status)."""
 
     ID: ClassVar[CommandId] = CommandId.STATUS
+
+
+@dataclass(frozen=True)
+class ReportCommand(_NoArgs):
+    """Ask for a reply with the report (frames.Report): failed motors, the last self-test's
+    verdicts and gains, the allocator's shares, the monitor's suspect."""
+
+    ID: ClassVar[CommandId] = CommandId.REPORT
 
 
 @dataclass(frozen=True)
@@ -579,6 +589,7 @@ Command = (
     | ClearCommand
     | CalibrateCommand
     | MotorStateCommand
+    | ReportCommand
 )
 
 COMMAND_TYPES: Mapping[CommandId, type[Command]] = {
@@ -600,6 +611,7 @@ COMMAND_TYPES: Mapping[CommandId, type[Command]] = {
         ClearCommand,
         CalibrateCommand,
         MotorStateCommand,
+        ReportCommand,
     )
 }
 

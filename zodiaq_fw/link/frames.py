@@ -2,6 +2,7 @@
 
 Command (surface -> robot):  [header][seq: 3][args: 0..14][tag: 4]
 Reply (robot -> surface):    [header][seq: 3][status: 9][history: 2][tag: 4]   (19 bytes)
+Reply to REPORT:             [header][seq: 3][status: 9][history: 2][report: 18][tag: 4] (37)
 
 header = version (2 bits, 2) | kind (1 bit: 0 command, 1 reply) | code (5 bits): the command id
 (commands.CommandId) or, in a reply, 0 for ACK or the NakReason. Folding the command id into the
@@ -20,6 +21,13 @@ the mode in bits 0..5 and the camera in bits 6 (the camera has failed or is abse
 (recording), so the reply stays 19 bytes.
 history = executed mask u8 | known u8 (auth.History): which of the 8 command numbers before the
 reply's own the robot executed, and how many of them it has a record of.
+report (only in the replies to REPORT, so every other reply stays 19 bytes, as older consoles
+expect) = failed motors u16 (bit i = M(i+1) left out of the allocation: declared failed, or on
+a lost HAT) | per motor M1..M12 one u8: the last motor self-test's verdict (bits 5..7: 0 not
+tested since the daemon started, 1 ok, 2 weak, 3 dead, 4 reversed, 5 uncertain) and its thrust
+gain (bits 0..4, 0.05 per step, 31 = 1.55 or more) | the allocator's shares of the depth,
+heading and planar layers u8 each (percent, 0..100; 0xFF unknown) | the failed-motor monitor's
+suspect u8 (0 none, else the motor).
 
 Sizes and air time (drivers/nanomodem_protocol.air_time_s: 0.105 + (n + 16) * 0.0125 s; add
 d / 1500 m/s propagation). Command sizes are those of version 1 (seq is still 3 bytes):
@@ -34,6 +42,7 @@ d / 1500 m/s propagation). Command sizes are those of version 1 (seq is still 3 
 | MOTORS, k motors non-zero                              | 10 + k | 0.4300 + 0.0125 k   |
 |   crawling gait (k = 4) / all twelve                   | 14, 22 | 0.4800, 0.5800      |
 | reply (ACK or NAK, with status and history)            | 19     | 0.5425              |
+| reply to REPORT (with the report)                      | 37     | 0.7675              |
 
 A DEPTH command and its reply keep the half-duplex channel busy 0.9725 s plus twice d / c (plus
 0.105 s for the modem's ack when the command went as an acknowledged unicast).
@@ -44,8 +53,10 @@ from __future__ import annotations
 import math
 import struct
 from dataclasses import dataclass
+from enum import IntEnum
 
 from zodiaq_fw.errors import AuthError, FrameError
+from zodiaq_fw.geometry import N_MOTORS
 
 # The seq layout and History live in auth.py (the replay guard needs them and frames.py needs the
 # tags); they are re-exported here as part of the frame format.
@@ -72,6 +83,12 @@ MIN_COMMAND_LEN = _PREFIX_LEN + TAG_LEN
 _STATUS = struct.Struct(">HHBHH")
 _HISTORY = struct.Struct(">BB")
 REPLY_LEN = _PREFIX_LEN + _STATUS.size + _HISTORY.size + TAG_LEN
+_REPORT = struct.Struct(">H12B3BB")
+REPORT_REPLY_LEN = REPLY_LEN + _REPORT.size
+_GAIN_SCALE = 20  # a verdict byte's gain codes per unit of gain (0.05 steps)
+_GAIN_MAX_CODE = 0x1F
+_VERDICT_SHIFT = 5
+_UNKNOWN_SHARE = 0xFF
 _UNKNOWN = 0xFFFF
 _MODE_MASK = 0x3F
 _CAMERA_FAULT_BIT = 0x40
@@ -106,6 +123,31 @@ class Status:
     camera_fault: bool = False  # the camera is absent or has failed (camera commands are NAKed)
 
 
+class MotorVerdict(IntEnum):
+    """A motor's verdict in a report: the last motor self-test's (control/motor_selftest.py)."""
+
+    UNTESTED = 0  # no self-test since the daemon started
+    OK = 1
+    WEAK = 2
+    DEAD = 3
+    REVERSED = 4
+    UNCERTAIN = 5
+
+
+_NO_VERDICTS = ((MotorVerdict.UNTESTED, 0.0),) * N_MOTORS
+
+
+@dataclass(frozen=True)
+class Report:
+    """What a reply to REPORT adds to the status: the motors' state and the allocator's."""
+
+    failed_motors: frozenset[int] = frozenset()  # 1..12, left out of the allocation
+    # per motor M1..M12: (verdict, thrust gain) of the last self-test (gain 0.0 when untested)
+    motors: tuple[tuple[MotorVerdict, float], ...] = _NO_VERDICTS
+    shares: tuple[float | None, float | None, float | None] = (None, None, None)  # 0..1
+    suspect: int = 0  # the monitor's suspect motor, 0 for none
+
+
 @dataclass(frozen=True)
 class Reply:
     seq: int  # the seq of the transmission answered
@@ -113,6 +155,7 @@ class Reply:
     reason: NakReason | None  # None exactly when ack
     status: Status
     history: History = _NO_HISTORY
+    report: Report | None = None  # only in a reply to REPORT
 
     @property
     def number(self) -> int:
@@ -223,8 +266,10 @@ def encode_reply(
     key: bytes,
     robot_address: int,
     history: History = _NO_HISTORY,
+    report: Report | None = None,
 ) -> bytes:
-    """The tagged reply to the transmission with seq: ACK (reason None) or NAK (reason given).
+    """The tagged reply to the transmission with seq: ACK (reason None) or NAK (reason given);
+    with report (the reply to REPORT) REPORT_REPLY_LEN bytes, else REPLY_LEN.
 
     Replies are always unicast: robot_address is the robot's own, never BROADCAST.
     """
@@ -252,15 +297,69 @@ def encode_reply(
         _raw_or_unknown(status.supply_v, 100),
     )
     body += _HISTORY.pack(history.executed, history.known)
+    if report is not None:
+        body += _encode_report(report)
     return body + compute_tag(key, robot_address, body)
+
+
+def _encode_report(report: Report) -> bytes:
+    if len(report.motors) != N_MOTORS or len(report.shares) != 3:
+        raise ValueError(f"report: {len(report.motors)} motors, {len(report.shares)} shares")
+    if not all(1 <= m <= N_MOTORS for m in report.failed_motors):
+        raise ValueError(f"report: failed motors {sorted(report.failed_motors)} outside 1..12")
+    if not 0 <= report.suspect <= N_MOTORS:
+        raise ValueError(f"report: suspect {report.suspect} outside 0..{N_MOTORS}")
+    failed = sum(1 << (m - 1) for m in report.failed_motors)
+    motors = [MotorVerdict(v) << _VERDICT_SHIFT | _gain_code(g) for v, g in report.motors]
+    # Rounded down (the 1e-6 for binary fractions: 0.29 is 28.999... percent), so that 100 %
+    # means the layer got all it asked for.
+    shares = [
+        _UNKNOWN_SHARE
+        if s is None or not math.isfinite(s)
+        else min(max(math.floor(100 * s + 1e-6), 0), 100)
+        for s in report.shares
+    ]
+    return _REPORT.pack(failed, *motors, *shares, report.suspect)
+
+
+def _gain_code(gain: float) -> int:
+    """A gain in 0.05 steps, rounded, within 0..31 (a NaN: 0)."""
+    return min(max(round(gain * _GAIN_SCALE), 0), _GAIN_MAX_CODE) if math.isfinite(gain) else 0
+
+
+def _decode_report(raw: bytes, seq: int) -> Report:
+    """The report block of a reply to REPORT; FrameError for a field no robot sends."""
+    failed, *rest = _REPORT.unpack(raw)
+    motors, shares, suspect = rest[:N_MOTORS], rest[N_MOTORS : N_MOTORS + 3], rest[-1]
+    if failed >> N_MOTORS or suspect > N_MOTORS:
+        raise FrameError(
+            f"reply frame seq {seq}: report failed mask {failed:#06x}, suspect {suspect}"
+        )
+    try:
+        verdicts = tuple(
+            (MotorVerdict(b >> _VERDICT_SHIFT), (b & _GAIN_MAX_CODE) / _GAIN_SCALE) for b in motors
+        )
+    except ValueError as err:
+        raise FrameError(f"reply frame seq {seq}: report: {err}") from None
+    if any(v != _UNKNOWN_SHARE and v > 100 for v in shares):
+        raise FrameError(f"reply frame seq {seq}: report shares {shares} above 100 %")
+    depth, heading, planar = (None if v == _UNKNOWN_SHARE else v / 100 for v in shares)
+    return Report(
+        failed_motors=frozenset(m for m in range(1, N_MOTORS + 1) if failed >> (m - 1) & 1),
+        motors=verdicts,
+        shares=(depth, heading, planar),
+        suspect=suspect,
+    )
 
 
 def decode_reply(frame: bytes, key: bytes, robot_address: int) -> Reply:
     """The reply in a received frame; FrameError (malformed) or AuthError (bad tag)."""
     _check_key_address(key, robot_address, broadcast_ok=False)
     frame = bytes(frame)
-    if len(frame) != REPLY_LEN:
-        raise FrameError(f"reply frame: length {len(frame)}, want {REPLY_LEN}")
+    if len(frame) not in (REPLY_LEN, REPORT_REPLY_LEN):
+        raise FrameError(
+            f"reply frame: length {len(frame)}, want {REPLY_LEN} (or {REPORT_REPLY_LEN}: REPORT)"
+        )
     code, seq = _open(frame, _KIND_REPLY, "reply", key, robot_address)
     reason: NakReason | None = None
     if code != _ACK_CODE:
@@ -274,10 +373,14 @@ def decode_reply(frame: bytes, key: bytes, robot_address: int) -> Reply:
     )
     if heading_raw >= 36000 and heading_raw != _UNKNOWN:
         raise FrameError(f"reply frame seq {seq}: heading {heading_raw} not below 36000")
+    history_end = status_end + _HISTORY.size
     try:
-        history = History(*_HISTORY.unpack(frame[status_end:-TAG_LEN]))
+        history = History(*_HISTORY.unpack(frame[status_end:history_end]))
     except ValueError as err:  # History checks the window itself
         raise FrameError(f"reply frame seq {seq}: {err}") from None
+    report = None
+    if len(frame) == REPORT_REPLY_LEN:
+        report = _decode_report(frame[history_end:-TAG_LEN], seq)
     status = Status(
         depth_m=None if depth_raw == _UNKNOWN else depth_raw / 1000,
         heading_deg=None if heading_raw == _UNKNOWN else heading_raw / 100,
@@ -293,4 +396,5 @@ def decode_reply(frame: bytes, key: bytes, robot_address: int) -> Reply:
         reason=reason,
         status=status,
         history=history,
+        report=report,
     )

@@ -51,6 +51,7 @@ from zodiaq_fw.link.commands import (
     MissionStartCommand,
     MotorsCommand,
     MotorStateCommand,
+    ReportCommand,
     RotateCommand,
     StatusCommand,
     StopCommand,
@@ -210,6 +211,11 @@ ENTRIES: tuple[Entry, ...] = (
         "declare a motor failed (left out of the allocation, kept across restarts) or ok again",
         (Arg(MOTOR, "N"), Arg(MOTOR_STATE, "STATE")),
         aliases=("motor",),
+    ),
+    Entry(
+        "report",
+        ReportCommand,
+        "ask for the motors' state: failed, the last self-test's verdicts, shares, suspect",
     ),
     Entry(
         "emergency",

@@ -26,11 +26,11 @@ from dataclasses import dataclass
 from zodiaq_fw.control.helm import MISSION_MODE_CODE, MODE_CODES
 from zodiaq_fw.control.safety import FailsafeKind
 from zodiaq_fw.drivers.nanomodem import Nanomodem
-from zodiaq_fw.drivers.nanomodem_protocol import ADDRESS_MAX, Received
+from zodiaq_fw.drivers.nanomodem_protocol import ADDRESS_MAX, Received, air_time_s
 from zodiaq_fw.errors import LinkError
 from zodiaq_fw.link import frames, registry
 from zodiaq_fw.link.auth import KEY_LEN
-from zodiaq_fw.link.commands import Command, StatusCommand, SurfaceCommand
+from zodiaq_fw.link.commands import Command, ReportCommand, StatusCommand, SurfaceCommand
 from zodiaq_fw.link.delivery import ATTEMPTS_PER_NUMBER, Dispatcher, Order, Outcome, RetryTimer
 from zodiaq_fw.link.keyfile import SequenceStore
 
@@ -46,6 +46,14 @@ LOSS_GAIN = 0.2
 # how long the channel is left to it when a more urgent command is waiting, s.
 REPLY_DUE_S = 1.0
 PAIR_ABOVE_LOSS = 0.15
+# A reply to REPORT carries the report: this much longer on the water than the others, s (the
+# round trips the retry timer learns are those of the short replies).
+REPORT_EXTRA_S = air_time_s(frames.REPORT_REPLY_LEN) - air_time_s(frames.REPLY_LEN)
+
+
+def _extra_s(cmd: Command) -> float:
+    """How much longer than the usual reply cmd's reply takes, s."""
+    return REPORT_EXTRA_S if isinstance(cmd, ReportCommand) else 0.0
 
 
 MODE_NAMES = {code: mode.value for mode, code in MODE_CODES.items()} | {
@@ -187,7 +195,9 @@ class SurfaceClient:
             self._quiet_until_s = 0.0
             now = self._now()
             if self._acked is not None and self._acked[0] == reply.seq:
-                self.timer.sample(now - self._acked[1])  # unambiguous: each seq is sent once
+                # unambiguous: each seq is sent once
+                extra_s = REPORT_EXTRA_S if reply.report is not None else 0.0
+                self.timer.sample(now - self._acked[1] - extra_s)
             for order in self.dispatcher.on_reply(reply, now):
                 self._notify(order)
             self._changed.set()
@@ -222,6 +232,7 @@ class SurfaceClient:
         else:
             # No modem ack: #TO came 4 s after the packet, so a reply would be in by now.
             wait_s = 0.0 if range_m is None else self.timer.timeout_s
+        wait_s += _extra_s(order.command) if wait_s else 0.0
         got = await self._await_reply(order, wait_s)
         self._loss = (1.0 - LOSS_GAIN) * self._loss + LOSS_GAIN * (0.0 if got else 1.0)
         if got or not order.outcome.live:
@@ -264,7 +275,9 @@ class SurfaceClient:
         range_m = await self._modem.unicast_ack(self._robot, frame)  # LinkError to the caller
         if range_m is not None:
             self._acked = (seq, self._now())
-            self._quiet_until_s = self._now() + min(self.timer.timeout_s, REPLY_DUE_S)
+            self._quiet_until_s = (
+                self._now() + min(self.timer.timeout_s, REPLY_DUE_S) + _extra_s(order.command)
+            )
             order.range_m = range_m
         return range_m
 
@@ -342,6 +355,8 @@ def order_line(order: Order, warning: str | None = None) -> str:
     parts = [f"{head}: {word}"]
     if order.reply is not None:
         parts.append(format_status(order.reply.status))
+        if order.reply.report is not None:
+            parts.append(format_report(order.reply.report))
     parts.append("range " + ("unknown" if order.range_m is None else f"{order.range_m:.1f} m"))
     if warning:
         parts.append(f"WARNING {warning}")
@@ -388,3 +403,23 @@ def format_status(status: frames.Status) -> str:
         + (" camera recording" if status.recording else "")
         + (" camera fault" if status.camera_fault else "")
     )
+
+
+def format_report(report: frames.Report) -> str:
+    """A reply's report on one line: failed motors, the self-test's findings, shares, suspect."""
+    failed = " ".join(f"M{m}" for m in sorted(report.failed_motors)) or "none"
+    found = [
+        f"M{m} {v.name.lower()}" + (f" {gain:.2f}" if v is frames.MotorVerdict.WEAK else "")
+        for m, (v, gain) in enumerate(report.motors, start=1)
+        if v is not frames.MotorVerdict.OK
+    ]
+    if all(v is frames.MotorVerdict.UNTESTED for v, _ in report.motors):
+        selftest = "not run"
+    else:
+        selftest = ", ".join([*found, "the rest ok"]) if found else "all ok"
+    shares = " ".join(
+        f"{name} {'unknown' if share is None else f'{100 * share:.0f} %'}"
+        for name, share in zip(("depth", "heading", "planar"), report.shares)
+    )
+    suspect = f"M{report.suspect}" if report.suspect else "none"
+    return f"failed {failed} selftest {selftest} shares {shares} suspect {suspect}"
