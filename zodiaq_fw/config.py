@@ -153,7 +153,8 @@ class MotorWiringConfig:
 class MotorMonitorConfig:
     """The online monitor for failed motors (control/motor_monitor.py): the heave and yaw the
     allocation predicts against what the depth filter and the gyro show, suspects probed by
-    leaving them out (ft allocation; with pairs it only reports a suspect in the telemetry)."""
+    leaving them out (ft allocation only: the pair law can neither leave a motor out to probe it
+    nor fly without it, so with pairs the monitor does not run)."""
 
     enabled: bool = field(default=True, metadata=_meta(doc="run the monitor"))
     block_s: float = field(
