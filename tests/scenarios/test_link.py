@@ -119,7 +119,9 @@ def test_descend_and_scan_mission() -> None:
     log = read_telemetry(s["log"])
     depth, heading, t = log["true_depth_m"], log["true_heading_deg"], log["t_s"]
     assert np.max(depth) == pytest.approx(2.0, abs=0.02), "want it down to the 2.0 m floor"
-    turned = np.degrees(np.unwrap(np.radians(heading[t > 60.0])))
+    # The turn comes once the floor is reached (a robot that descends faster turns sooner).
+    floor_s = t[np.argmax(depth >= 1.98)]
+    turned = np.degrees(np.unwrap(np.radians(heading[t >= floor_s])))
     assert turned[-1] - turned[0] == pytest.approx(360.0, abs=5.0), "want one full turn"
 
 

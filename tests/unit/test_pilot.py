@@ -267,8 +267,9 @@ def test_failed_motors_are_never_driven_and_the_wrench_is_the_plants(ft: bool) -
 
 @pytest.mark.parametrize("ft", [False, True])
 def test_surface_rises_on_a_share_of_the_heave_and_holds_the_heading(ft: bool) -> None:
-    """Far below the top SURFACE asks for at most authority_margin (0.8) of the heave the failed
-    set gives, so the heading (held, the next layer) keeps room: here a HAT's four are gone."""
+    """Far below the top SURFACE asks for at most SURFACE_RISE_SHARE (0.8) of the heave the
+    failed set gives, so the heading (held, the next layer) keeps room: here a HAT's four are
+    gone."""
     pilot = _pilot(ft)
     pilot.set_failed([5, 6, 7, 8])
     up_n, _, _ = pilot.axis_limits([5, 6, 7, 8])

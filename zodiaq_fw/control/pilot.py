@@ -81,6 +81,10 @@ _BLIND_FORCE_N = 1.0
 # integrating, instead of winding up to full thrust for ever against the water line.
 SURFACE_HOLD_FORCE_N = 0.02
 SURFACE_NEAR_M = 0.15  # "near the top": within this of the SURFACE depth setpoint (m)
+# SURFACE rises on at most this share of the heave the allocator gives, whatever the moves'
+# authority_margin: with the pair law and a lost HAT (whose motors it cannot leave out) 0.85 left
+# the heading 44 deg off on the way up (0x61, seeds 1-5), 0.8 within 2 deg.
+SURFACE_RISE_SHARE = 0.8
 # The ft allocator reverses no motor while the demand uses less than half the room along itself:
 # holding still against sensor noise, reversals won on the reach would wander the spins (fewer
 # motor writes too), e.g. to spins with 0.065 N of heave against the start spins' 0.104 N.
@@ -270,7 +274,7 @@ class Pilot:
     def _surface_force(self, sp: Setpoints, est: Estimate, force_n: float) -> tuple[float, bool]:
         """The depth force (N, down positive) SURFACE asks for, and whether it was cut.
 
-        Near the top: up at most SURFACE_HOLD_FORCE_N. On the way up: within authority_margin of
+        Near the top: up at most SURFACE_HOLD_FORCE_N. On the way up: within SURFACE_RISE_SHARE of
         the heave the allocator gives each way now (the failed set's, with ft its present
         spins'). The rate loop alone would ask for several times
         what the motors give whenever the speed is off its setpoint (15 kg at 1/s against 0.03
@@ -283,8 +287,7 @@ class Pilot:
         if est.depth_m < sp.depth_m + SURFACE_NEAR_M:
             up_n, down_n = SURFACE_HOLD_FORCE_N, math.inf
         else:
-            margin = self.params.authority_margin
-            up_n, down_n = (margin * f for f in self._heave_now)
+            up_n, down_n = (SURFACE_RISE_SHARE * f for f in self._heave_now)
         cut = max(-up_n, min(down_n, force_n))
         return cut, cut != force_n
 
