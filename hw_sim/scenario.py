@@ -64,6 +64,11 @@ _NAME = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9._-]{0,63}")
 class ScenarioError(ValueError):
     """A scenario file is unreadable or invalid (one line, naming the key path)."""
 
+    def __init__(self, message: str) -> None:
+        # A key or value from the file may hold a line break or another control character: it is
+        # shown escaped ("\\n"), so the message stays one line.
+        super().__init__("".join(c if c.isprintable() else repr(c)[1:-1] for c in message))
+
 
 @dataclass(frozen=True)
 class TimedCommand:

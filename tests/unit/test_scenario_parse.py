@@ -8,7 +8,7 @@ from typing import Any
 
 import pytest
 import yaml
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from hw_sim.camera import Coral
@@ -543,6 +543,9 @@ def _valid() -> dict[str, Any]:
 
 @settings(max_examples=100, deadline=None)
 @given(st.sampled_from(_PATHS), _mutations())
+# Found by it: a key holding a line break, named in the message (an unknown key, a motor number).
+@example(("link",), {"\n": None})
+@example(("commands", 1, "throttles"), {"\n": None})
 def test_any_value_anywhere_loads_or_is_one_line(path: tuple[str | int, ...], value: Any) -> None:
     data = _valid()
     parse_scenario(copy.deepcopy(data), SOURCE)  # the unmutated scenario is valid
