@@ -1102,7 +1102,7 @@ class Daemon:
         driver's cache is NaN where a write failed)."""
         env = self.estimator.env
         driven = self.motors.last_throttles
-        closed_loop = sp.mode in (Mode.HOLD, Mode.SURFACE)
+        closed_loop = sp.mode in _CLOSED_LOOP
         safety = self.helm.safety
         values: list[Any] = [
             now,
@@ -1143,7 +1143,7 @@ class Daemon:
             observer(row)
 
 
-# Modes whose closed loops allocate depth, heading and planar layers (their shares are reported).
+# Modes whose closed loops run: their setpoints are logged, their layers' shares reported.
 _CLOSED_LOOP = frozenset({Mode.HOLD, Mode.SURFACE})
 Shares = tuple[float | None, float | None, float | None]
 _NO_SHARES: Shares = (None, None, None)
