@@ -42,15 +42,16 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import numpy.typing as npt
 
 G_MPS2 = 9.80665
 MOTOR_COUNT = 12
+T = TypeVar("T")
 
 
 def _face_normals() -> tuple[tuple[float, float, float], ...]:
@@ -332,33 +333,35 @@ def _as_motor_list(name: str, value: Any) -> tuple[int, ...]:
     return motors
 
 
+def _per_motor(name: str, value: Any, what: str, convert: Callable[[int, Any], T]) -> dict[int, T]:
+    """plant.<name>: {motor 1..12: convert(motor, item)}; what names the items in messages."""
+    if not isinstance(value, Mapping):
+        raise ValueError(f"plant.{name}: {value!r} is not a mapping of motor 1..12 to {what}")
+    converted = {}
+    for motor, item in value.items():
+        if not _is_motor(motor):
+            raise ValueError(f"plant.{name}: {motor!r} is not a motor 1..12")
+        converted[motor] = convert(motor, item)
+    return converted
+
+
+def _as_gain(motor: int, gain: Any) -> float:
+    if isinstance(gain, bool) or not isinstance(gain, (int, float)) or not gain >= 0.0:
+        raise ValueError(f"plant.motor_gain: M{motor}: {gain!r} is not a gain >= 0")
+    if not math.isfinite(gain):
+        raise ValueError(f"plant.motor_gain: M{motor}: {gain!r} is not finite")
+    return float(gain)
+
+
 def _as_motor_gain(value: Any) -> dict[int, float]:
     """plant.motor_gain: {motor: gain}, over motor_gains (the others keep theirs)."""
-    if not isinstance(value, Mapping):
-        raise ValueError(f"plant.motor_gain: {value!r} is not a mapping of motor 1..12 to gain")
-    gains = {}
-    for motor, gain in value.items():
-        if not _is_motor(motor):
-            raise ValueError(f"plant.motor_gain: {motor!r} is not a motor 1..12")
-        if isinstance(gain, bool) or not isinstance(gain, (int, float)) or not gain >= 0.0:
-            raise ValueError(f"plant.motor_gain: M{motor}: {gain!r} is not a gain >= 0")
-        if not math.isfinite(gain):
-            raise ValueError(f"plant.motor_gain: M{motor}: {gain!r} is not finite")
-        gains[motor] = float(gain)
-    return gains
+    return _per_motor("motor_gain", value, "gain", _as_gain)
 
 
 def _as_motor_field(value: Any) -> dict[int, tuple[float, float, float]]:
     """plant.mag_motor_ut_per_throttle: {motor: [x, y, z] uT per unit throttle}."""
     name = "mag_motor_ut_per_throttle"
-    if not isinstance(value, Mapping):
-        raise ValueError(f"plant.{name}: {value!r} is not a mapping of motor 1..12 to [x, y, z]")
-    vectors = {}
-    for motor, vector in value.items():
-        if not _is_motor(motor):
-            raise ValueError(f"plant.{name}: {motor!r} is not a motor 1..12")
-        vectors[motor] = _as_vec3(f"{name}: M{motor}", vector)
-    return vectors
+    return _per_motor(name, value, "[x, y, z]", lambda m, v: _as_vec3(f"{name}: M{m}", v))
 
 
 def _as_motor_vectors(value: Any) -> tuple[tuple[float, float, float], ...]:
