@@ -1,9 +1,11 @@
-"""Where the scenario tests write their runs: one directory per checkout, so two checkouts (a
-worktree beside main) testing at once do not overwrite each other's logs."""
+"""Where the scenario tests write their runs: one directory per checkout and per pytest-xdist
+worker, so two checkouts (a worktree beside main) or two workers flying the same scenario at once
+do not overwrite each other's logs."""
 
 from __future__ import annotations
 
 import hashlib
+import os
 import tempfile
 from pathlib import Path
 
@@ -12,4 +14,5 @@ RUNS_DIR = (
     Path(tempfile.gettempdir())
     / "zodiaq-test-runs"
     / hashlib.sha1(str(_CHECKOUT).encode()).hexdigest()[:10]
+    / os.environ.get("PYTEST_XDIST_WORKER", "main")
 )
