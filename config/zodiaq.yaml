@@ -90,10 +90,10 @@ control:                        # model.md 5: depth and heading closed loop, pla
   # Speed and braking limits of depth and heading moves are derived from the allocator's heave
   # and yaw limits for the failed set (control/controllers.py authority_limits): these shares of
   # them, against the drag and inertia above. The v/a/r/alpha keys below only cap them.
-  authority_margin: 0.8         # share of the heave/yaw limit a move cruises on
+  authority_margin: 0.85        # share of the heave/yaw limit a move cruises on
   braking_margin: 0.6           # share of the force against a depth move its braking counts on
   depth:                        # speed-limited cascade with integral action
-    v_max_mps: 0.06             # m/s, cap (derived: 0.0388 ft, 0.0341 pairs, all motors)
+    v_max_mps: 0.06             # m/s, cap (derived: 0.0400 ft, 0.0352 pairs, all motors)
     a_max_mps2: 0.01            # m/s^2, cap (derived braking: 0.0041 ft, 0.0033 pairs)
     kp_per_s: 0.4               # 1/s, depth error -> speed
     kv_per_s: 1.0               # 1/s, speed error -> acceleration
@@ -102,8 +102,8 @@ control:                        # model.md 5: depth and heading closed loop, pla
     accel_noise_mps2: 0.001     # m/s^2, estimator: heave acceleration the model does not explain
     bias_walk_mps2: 0.001       # m/s^2 per sqrt(s), estimator: drift of that unexplained part
   heading:
-    r_max_radps: 0.4            # rad/s, cap (derived: 0.266 ft, 0.140 pairs, all motors)
-    alpha_max_radps2: 0.2       # rad/s^2, cap (derived braking: 0.030, both allocators)
+    r_max_radps: 0.4            # rad/s, cap (derived: 0.275 ft, 0.145 pairs, all motors)
+    alpha_max_radps2: 0.2       # rad/s^2, cap (derived braking: 0.032, both allocators)
     kp_per_s: 0.6               # 1/s, heading error -> yaw rate
     kr_per_s: 2.0               # 1/s, yaw rate error -> yaw acceleration
     ki_per_s: 0.05              # 1/s, integral gain

@@ -549,7 +549,7 @@ class ControlConfig:
         ),
     )
     authority_margin: float = field(
-        default=0.8,
+        default=0.85,
         metadata=_meta(
             doc="share of the allocator's heave and yaw limits a depth or heading move may use "
             "(the rest: disturbances, integral, other layers)",

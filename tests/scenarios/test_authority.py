@@ -75,17 +75,8 @@ def turn_settle_s(seed: int, allocation: str) -> float:
     return settle_and_overshoot(t, np.abs(turned), 0.0, target, HEADING_BAND_DEG, at_s)[0]
 
 
-# The issue's bar, not met in one case: kept as a strict xfail so it reports when it is met.
-_UNMET = {
-    ("depth-change-1.4m", 2): pytest.mark.xfail(
-        strict=True,
-        reason="issue 10 bar not met: 42.55 s against 42 s on seed 2 from the command's sending "
-        "(42.00 s from the robot's acceptance, 0.55 s later on every seed; 41.05-41.35 s on the "
-        "other seeds); braking harder overshoots the as-built depth step",
-    )
-}
 _DEPTH_CASES = [
-    pytest.param(name, settle_max_s, seed, marks=_UNMET.get((name, seed), ()))
+    (name, settle_max_s, seed)
     for name, settle_max_s in (("depth-change-1.4m", 42.0), ("depth-change-0.7m", 25.0))
     for seed in SEEDS
 ]

@@ -54,7 +54,7 @@ class PilotParams:
     # own values staying as upper caps; None: the gains' values as they are.
     heave_drag: tuple[float, float] | None = None
     yaw_drag: tuple[float, float] | None = None
-    authority_margin: float = 0.8
+    authority_margin: float = 0.85
     braking_margin: float = 0.6  # the share of the opposite force depth braking counts on
 
 
