@@ -12,8 +12,9 @@ the replay guard on its seq = command number | attempt number:
 Every reply carries the history of the 8 numbers before its own (frames.History), so the surface
 learns what ran even when replies were lost. Only NEW and RETRY frames count as contact.
 
-Bound on transmissions: the robot answers each distinct authentic seq at most once, and a held
-reply replaced by a newer one is never sent, so its replies never outnumber the operator's own
+Bound on transmissions: the robot answers each distinct authentic seq at most once (a pair heard
+whole: its one reply twice, for its two frames), and a held reply replaced by a newer one is never
+sent, so its replies never outnumber the authentic frames it heard, nor the operator's own
 transmissions. Replaying any frame the robot has heard, any number of times, makes it transmit
 nothing (a replayed frame it never heard draws the one answer the original would have). The
 robot's Nanomodem still acknowledges, by itself, every acknowledged unicast (`$M`) addressed to it
@@ -25,13 +26,17 @@ Pairs: the surface sends an attempt either as one acknowledged frame on an odd a
 number, then at once the acknowledged copy on the next, odd one. Answering the even copy at once
 would collide with the odd one (half duplex), so its command runs at once but its reply is held
 for pair_wait_s; if the odd copy arrives meanwhile, its reply (echoing the odd seq) replaces the
-held one, so the pair gets one reply. Odd copies are answered REPLY_DELAY_S after arrival.
-One transmitter sends replies one at a time; a newer frame's reply replaces one not yet sent.
+held one and goes out twice, back to back: pairs are sent when replies are being lost, and two
+copies halve the chance that the surface hears none (at 25 % loss and 2 % corrupted bytes, from
+about 0.5 to 0.25), which spares it a retry cycle of several seconds. Odd copies are answered
+REPLY_DELAY_S after arrival. One transmitter sends replies one at a time; a newer frame's reply
+replaces one not yet sent, and a second copy gives way to it.
 """
 
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import logging
 from collections import deque
 from collections.abc import Awaitable, Callable
@@ -74,6 +79,13 @@ def pair_wait_s(frame_n: int) -> float:
     return REPLY_DELAY_S + air_time_s(frame_n) + PING_AIR_TIME_S + PAIR_MARGIN_S
 
 
+def pair_heard_whole(held_seq: int, seq: int) -> bool:
+    """Whether seq is the odd copy of the pair whose even copy drew the held reply held_seq."""
+    held_number, held_attempt = split_seq(held_seq)
+    number, attempt = split_seq(seq)
+    return number == held_number and held_attempt % 2 == 0 and attempt == held_attempt + 1
+
+
 PAIR_WAIT_S = pair_wait_s(MIN_COMMAND_LEN)  # 0.81 s for the 8-byte commands (the urgent ones)
 
 Execute = Callable[[Command], NakReason | None]
@@ -98,6 +110,7 @@ class ScheduledReply:
     frame: bytes
     seq: int  # the seq it echoes
     send_at_s: float
+    copies: int = 1  # 2 for a pair heard whole (module docstring)
 
 
 class CommandLink:
@@ -133,6 +146,7 @@ class CommandLink:
         self.supply_v: float | None = None
         self.modem_problem = ""  # why the last health poll failed ("" when the modem answered)
         self._timer: asyncio.TimerHandle | None = None  # the held reply's send time
+        self._held: ScheduledReply | None = None  # the reply the timer holds
         self._due: ScheduledReply | None = None  # a reply whose time has come
         self._due_event = asyncio.Event()
 
@@ -211,15 +225,23 @@ class CommandLink:
         return ScheduledReply(reply, seq, now_s + delay_s)
 
     def _schedule(self, scheduled: ScheduledReply) -> None:
-        """Make scheduled the next reply; it replaces any reply not yet handed to the modem."""
+        """Make scheduled the next reply; it replaces any reply not yet handed to the modem.
+
+        The odd copy of a pair whose even copy's reply is still held: both copies were heard,
+        and the one reply goes out twice (two frames heard, two sent).
+        """
+        held = self._held
         if self._timer is not None:
             self._timer.cancel()
-        self._due = None
+        self._due = self._held = None
+        if held is not None and pair_heard_whole(held.seq, scheduled.seq):
+            scheduled = dataclasses.replace(scheduled, copies=2)
         loop = asyncio.get_running_loop()
+        self._held = scheduled
         self._timer = loop.call_at(scheduled.send_at_s, self._fall_due, scheduled)
 
     def _fall_due(self, scheduled: ScheduledReply) -> None:
-        self._timer = None
+        self._timer = self._held = None
         self._due = scheduled
         self._due_event.set()
 
@@ -229,7 +251,9 @@ class CommandLink:
             await self._due_event.wait()
             self._due_event.clear()
             scheduled, self._due = self._due, None
-            if scheduled is not None:
+            for copy in range(scheduled.copies if scheduled is not None else 0):
+                if copy and (self._due is not None or self._held is not None):
+                    break  # a newer frame came meanwhile: its reply, not this one's copy
                 await self._send(scheduled.frame)
 
     async def _send(self, reply: bytes) -> None:

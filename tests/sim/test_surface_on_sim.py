@@ -360,9 +360,11 @@ def test_a_mute_robot_ends_unknown_after_its_retries(tmp_path: Path) -> None:
     assert order.attempts == 3, f"want 1 + 2 retries, got {order.attempts}"
     assert order.range_m is not None and abs(order.range_m - DISTANCE_M) < RANGE_TOL_M
     assert robot.executed == [DepthCommand(1.0)], "want one execution: it may have been executed"
-    # Retries go as pairs of copies: four retry frames, one reply (into the void) per attempt.
+    # Retries go as pairs of copies: four retry frames. Replies (into the void): one to the lone
+    # first attempt, two to each retry pair heard whole; never more than the frames heard.
     stats = robot.link.stats
-    assert (stats.retries, stats.replies_sent) == (4, 3), f"got {stats}"
+    assert (stats.retries, stats.replies_sent) == (4, 5), f"got {stats}"
+    assert stats.replies_sent <= stats.frames
     assert order_line(order).startswith("#1 depth 1 m: unknown | range 14.2 m | 3 attempts,")
 
 
@@ -423,6 +425,28 @@ def test_link_errors_count_as_failed_attempts(tmp_path: Path) -> None:
     ], orders
     assert stored == frames.make_seq(2, frames.MAX_ATTEMPTS - 1), "want numbers 1 and 2 used"
     assert stats.retries == 3 + 3, f"got {stats}"
+
+
+def test_the_console_leaves_the_water_to_a_reply_s_second_copy(tmp_path: Path) -> None:
+    # STOP goes as a pair; the robot hears both copies and answers twice. The status queued
+    # behind it waits for the second copy instead of deafening the robot with its frame.
+    async def main() -> tuple[object, ...]:
+        async with pool_of(tmp_path) as pool, client_of(pool) as client:
+            stop = client.submit(StopCommand())
+            status = client.submit(StatusCommand())
+            await client.until(client.idle)
+            assert pool.robot is not None
+            return stop, status, pool.robot, client, list(pool.channel.log)
+
+    stop, status, robot, client, sent = run(main)
+    assert stop.outcome is Outcome.EXECUTED and status.outcome is Outcome.EXECUTED
+    assert (stop.attempts, status.attempts) == (1, 1), f"got {stop.attempts}, {status.attempts}"
+    replies = [t for t in sent if t.sender == ROBOT and t.packet.payload]  # not the modem's acks
+    assert len(replies) == 3, "two copies to the pair, one to the lone status"
+    assert client.stats.replies == 3
+    first, second, _ = replies
+    status_frame = [t for t in sent if t.sender == SURFACE and t.start_s > first.end_s]
+    assert status_frame[0].start_s > second.end_s, (second, status_frame[0])
 
 
 def test_stop_typed_behind_a_retried_command_goes_first(tmp_path: Path) -> None:

@@ -337,7 +337,9 @@ def serve(
         loop.close()
 
 
-def test_an_urgent_pair_gets_one_reply_echoing_the_odd_copy(store: SequenceStore) -> None:
+def test_a_pair_heard_whole_gets_its_reply_twice_echoing_the_odd_copy(
+    store: SequenceStore,
+) -> None:
     executed: list[Command] = []
     modem = FakeModem()
     link = make_link(store, executed, modem)
@@ -345,13 +347,46 @@ def test_an_urgent_pair_gets_one_reply_echoing_the_odd_copy(store: SequenceStore
     odd_at_s = 1.0 + air_time_s(len(even)) + 0.06  # right behind the even copy
     serve(link, modem, [(1.0, "unicast", even), (odd_at_s, "unicast", odd)], until_s=10.0)
     assert executed == [StopCommand()], f"got {executed}"
-    assert len(modem.sent) == 1, f"want one reply, got {len(modem.sent)}"
-    start_s, _, addr, payload = modem.sent[0]
+    # Two frames heard, two replies: the held reply to the even copy was never sent.
+    assert len(modem.sent) == 2, f"want the reply twice, got {len(modem.sent)}"
+    (start_s, end_s, addr, payload), (again_s, _, again_addr, again) = modem.sent
     reply = decode_reply(payload, KEY, ROBOT)
     assert (addr, reply.seq, reply.ack) == (SURFACE, make_seq(1, 1), True), f"got {reply}"
+    assert (again_addr, again) == (addr, payload), "the second copy is the same reply"
     assert start_s == pytest.approx(odd_at_s + REPLY_DELAY_S), f"sent at {start_s}"
-    assert link.stats.replies_sent == 1
-    assert link.stats.answered_airtime_s == pytest.approx(0.5425)
+    assert again_s >= end_s, "one transmitter: the copies follow each other"
+    assert link.stats.replies_sent == 2
+    assert link.stats.answered_airtime_s == pytest.approx(2 * 0.5425)
+
+
+def test_a_lone_odd_attempt_and_an_odd_copy_alone_get_one_reply(store: SequenceStore) -> None:
+    modem = FakeModem()
+    link = make_link(store, [], modem)
+    arrivals: list[tuple[float, Kind, bytes]] = [
+        (1.0, "unicast", cmd_frame(DepthCommand(1.5), 1, 1)),  # a lone attempt
+        (5.0, "unicast", cmd_frame(DepthCommand(1.5), 1, 3)),  # a retry pair's odd copy alone
+        (9.0, "unicast", cmd_frame(StatusCommand(), 2, 0)),  # an even copy, then a stranger's
+        (9.5, "unicast", cmd_frame(StatusCommand(), 3, 1)),  # odd one: not its pair
+    ]
+    serve(link, modem, arrivals, until_s=15.0)
+    seqs = [decode_reply(p, KEY, ROBOT).seq for *_, p in modem.sent]
+    assert seqs == [make_seq(1, 1), make_seq(1, 3), make_seq(3, 1)], f"got {seqs}"
+
+
+def test_the_second_copy_gives_way_to_a_newer_frame(store: SequenceStore) -> None:
+    modem = FakeModem()
+    link = make_link(store, [], modem)
+    even, odd = cmd_frame(StopCommand(), 1, 0), cmd_frame(StopCommand(), 1, 1)
+    odd_at_s = 1.0 + air_time_s(len(even)) + 0.06
+    newer_at_s = odd_at_s + REPLY_DELAY_S + 0.1  # while the first copy is in the water
+    arrivals: list[tuple[float, Kind, bytes]] = [
+        (1.0, "unicast", even),
+        (odd_at_s, "unicast", odd),
+        (newer_at_s, "unicast", cmd_frame(StatusCommand(), 2, 1)),
+    ]
+    serve(link, modem, arrivals, until_s=10.0)
+    seqs = [decode_reply(p, KEY, ROBOT).seq for *_, p in modem.sent]
+    assert seqs == [make_seq(1, 1), make_seq(2, 1)], f"got {seqs}"
 
 
 def test_an_even_copy_alone_is_answered_after_the_pair_wait(store: SequenceStore) -> None:

@@ -8,7 +8,8 @@ sender that transmits the dispatcher's next order, one attempt at a time:
 - urgent commands, retries, and every attempt while the link is losing replies go as a pair: an
   unacknowledged copy (`$U`, the even number) at once followed by the acknowledged one, so one
   lost packet does not cost the command a 4 s modem timeout; the robot holds its reply to the
-  even copy until the odd one has passed (command_link.py);
+  even copy until the odd one has passed, and answers a pair it heard whole twice
+  (command_link.py): after the first copy heard, the console leaves the water to the second;
 - a surface command whose unicasts keep going unacknowledged also goes out once as an emergency
   broadcast (`$B`, frames.BROADCAST), which every robot holding the key obeys.
 Sequence numbers are saved before the first transmission of each number, so a console restarted
@@ -46,6 +47,10 @@ LOSS_GAIN = 0.2
 # how long the channel is left to it when a more urgent command is waiting, s.
 REPLY_DUE_S = 1.0
 PAIR_ABOVE_LOSS = 0.15
+# The robot answers a pair it heard whole with two copies of its reply, back to back: from the
+# end of the first to the end of the second, the second's air time and this (the robot's transmit
+# guard, both serial lines, slack), s.
+SECOND_COPY_GAP_S = 0.3
 # A reply to REPORT carries the report: this much longer on the water than the others, s (the
 # round trips the retry timer learns are those of the short replies).
 REPORT_EXTRA_S = air_time_s(frames.REPORT_REPLY_LEN) - air_time_s(frames.REPLY_LEN)
@@ -109,6 +114,9 @@ class SurfaceClient:
         # After an acknowledged frame the robot's reply is on its way: transmitting before it
         # has arrived would deafen both ends (half duplex), so the next frame waits for it.
         self._quiet_until_s = 0.0
+        self._copy_sent: int | None = None  # the seq of the latest unacknowledged copy sent
+        self._pair_seq: int | None = None  # the odd seq of the latest pair sent whole
+        self._last_reply_seq: int | None = None
         self._settle_poll: Order | None = None  # the latest status poll made to settle UNKNOWNs
         self._poll_failed = False  # it got no reply: no more until the robot is heard again
         self._loss = 0.0  # running fraction of attempts that got no reply
@@ -192,12 +200,21 @@ class SurfaceClient:
                 continue
             self.stats.replies += 1
             self._poll_failed = False
-            self._quiet_until_s = 0.0
             now = self._now()
+            self._quiet_until_s = 0.0
+            if reply.seq == self._pair_seq:
+                # The robot answers a pair it heard whole twice: leave the water to the second
+                # copy (its air time after this one; wasted when this was it, the first lost).
+                self._pair_seq = None
+                self._quiet_until_s = now + air_time_s(len(packet.payload)) + SECOND_COPY_GAP_S
+            elif reply.seq == self._last_reply_seq:
+                continue  # the second copy of a reply already taken in
+            self._last_reply_seq = reply.seq
             if self._acked is not None and self._acked[0] == reply.seq:
                 # unambiguous: each seq is sent once
                 extra_s = REPORT_EXTRA_S if reply.report is not None else 0.0
                 self.timer.sample(now - self._acked[1] - extra_s)
+                self._acked = None
             for order in self.dispatcher.on_reply(reply, now):
                 self._notify(order)
             self._changed.set()
@@ -220,7 +237,8 @@ class SurfaceClient:
                 d.give_up(order, self._now())  # one frame: UNKNOWN unless a robot answered
                 self._notify(order)
             return
-        if self._paired(order):
+        paired = self._paired(order)
+        if paired:
             await self._transmit(order, acknowledged=False)
             if not order.outcome.live:
                 return  # superseded while its copy was on the water: nothing more to send
@@ -232,7 +250,10 @@ class SurfaceClient:
         else:
             # No modem ack: #TO came 4 s after the packet, so a reply would be in by now.
             wait_s = 0.0 if range_m is None else self.timer.timeout_s
-        wait_s += _extra_s(order.command) if wait_s else 0.0
+        if wait_s:
+            wait_s += _extra_s(order.command)
+            if paired:  # a pair heard whole is answered twice: the second copy comes this late
+                wait_s += air_time_s(frames.REPLY_LEN) + _extra_s(order.command) + SECOND_COPY_GAP_S
         got = await self._await_reply(order, wait_s)
         self._loss = (1.0 - LOSS_GAIN) * self._loss + LOSS_GAIN * (0.0 if got else 1.0)
         if got or not order.outcome.live:
@@ -271,7 +292,10 @@ class SurfaceClient:
                 await self._modem.unicast(self._robot, frame)
             except LinkError as err:
                 _log.warning("#%d seq %d: copy not sent: %s", order.ticket, seq, err)
+            else:
+                self._copy_sent = seq
             return None
+        self._pair_seq = seq if self._copy_sent == seq - 1 else None
         range_m = await self._modem.unicast_ack(self._robot, frame)  # LinkError to the caller
         if range_m is not None:
             self._acked = (seq, self._now())
