@@ -51,7 +51,7 @@ MAX_DIRECTION_SPREAD = 0.35  # the two directions' gains may differ by this much
 MIN_SNR = 10.0  # the median motor's yaw response, in standard errors of one measurement
 MIN_SAMPLES = 5  # per window
 BASE_WINDOW_S = 1.0  # the still robot just before a pulse
-END_WINDOW_S = 0.5  # the response, at the end of the pulse
+END_WINDOW_S = 1.0  # the response, at the end of the pulse (0.5 s: gains spread 1.7x as wide)
 # A pulse that began with the robot still turning faster than this (mean gyro yaw rate over the
 # base window) cannot be judged: its motor is uncertain. Still robots in the simulated pool stay
 # under 0.0035 rad/s; a heading hold upset by the motors' stray field swings at 0.03-0.07.
