@@ -1,7 +1,9 @@
 """Motor self-test in the pool (`calibrate motors`): faults found, none invented, kept, applied.
 
 selftest: a healthy robot; selftest-faulty: M3 wired reversed, M8 dead, M11 at 60 % thrust;
-square-fabrication: M5 and M10 at 70 %, the square path with and without the self-test first.
+square-fabrication: M5 and M10 at 70 %, the square path with and without the self-test first
+(without it, the square is flown after UNCALIBRATED_HOLD_S of holding, not after the self-test's
+ten minutes: the same square, a shorter run).
 Verdicts and gains come from the events log (kind `selftest`, the whole report); the heading
 errors are the plant's TRUE heading against the firmware's setpoint, recomputed from the
 telemetry CSV.
@@ -24,8 +26,12 @@ from zodiaq_fw.link.commands import CalibrateCommand, CalibrationKind
 from zodiaq_fw.logs import read_telemetry
 
 SEEDS = (1, 2, 3, 4, 5)
-SQUARE_S = (610.0, 770.0)  # the square's legs in square-fabrication
-INTERFERENCE_SQUARE_S = (1510.0, 1670.0)  # ... in square-interference
+# Each scenario's square: its first leg's start and its stop, s of mission time (the heading
+# command that faces it north comes SQUARE_HEADING_S before the first leg).
+SQUARES = {"square-fabrication": (610.0, 770.0), "square-interference": (1510.0, 1670.0)}
+SQUARE_S = SQUARES["square-fabrication"]
+SQUARE_HEADING_S = 10.0
+UNCALIBRATED_HOLD_S = 100.0  # held before the square's heading command when no self-test runs
 # square-interference's plant: the motors' stray field, uT per unit throttle in the body frame.
 STRAY_UT = {2: (2.0, 0.0, 0.5), 7: (0.0, -2.5, 0.0), 10: (-1.5, 1.5, 1.0)}
 
@@ -34,14 +40,39 @@ STRAY_UT = {2: (2.0, 0.0, 0.5), 7: (0.0, -2.5, 0.0), 10: (-1.5, 1.5, 1.0)}
 def run(name: str, seed: int, calibrated: bool = True) -> dict:
     scn = load_scenario(name)
     if not calibrated:
-        scn = without_selftest(scn)
+        scn = without_selftest(scn, SQUARES[name][0])
     return run_scenario(scn, seed=seed, log_dir=RUNS_DIR)
 
 
-def without_selftest(scn: Scenario) -> Scenario:
-    kept = tuple(c for c in scn.commands if not isinstance(c.command, CalibrateCommand))
-    assert len(kept) < len(scn.commands)
-    return dataclasses.replace(scn, name=f"{scn.name}-uncalibrated", commands=kept)
+def _uncalibrated_shift_s(square_start_s: float) -> float:
+    return square_start_s - SQUARE_HEADING_S - UNCALIBRATED_HOLD_S
+
+
+def without_selftest(scn: Scenario, square_start_s: float) -> Scenario:
+    """scn without its self-tests: the hold before them, then its square (from the heading
+    command on) brought forward by _uncalibrated_shift_s; the checks in between are left out."""
+    first_s = min(c.at_s for c in scn.commands if isinstance(c.command, CalibrateCommand))
+    shift_s = _uncalibrated_shift_s(square_start_s)
+    square = [c for c in scn.commands if c.at_s >= square_start_s - SQUARE_HEADING_S]
+    kept = [c for c in scn.commands if c.at_s < first_s]
+    kept += [dataclasses.replace(c, at_s=c.at_s - shift_s) for c in square]
+    assert not any(isinstance(c.command, CalibrateCommand) for c in kept)
+    assert not (scn.events or scn.faults or scn.signals), "only commands are moved"
+    return dataclasses.replace(
+        scn,
+        name=f"{scn.name}-uncalibrated",
+        commands=tuple(kept),
+        duration_s=scn.duration_s - shift_s,
+        score_from_s=scn.score_from_s - shift_s,
+    )
+
+
+def heading_err_deg(name: str, seed: int, calibrated: bool = True) -> float:
+    """The largest heading error (deg) over the square of a run of `name`."""
+    start_s, stop_s = SQUARES[name]
+    shift_s = 0.0 if calibrated else _uncalibrated_shift_s(start_s)
+    window = (start_s - shift_s, stop_s - shift_s)
+    return square_heading_err_deg(run(name, seed, calibrated), window)
 
 
 def events(run_dir: Path, kind: str) -> list[dict]:
@@ -63,7 +94,7 @@ def gain(s: dict, motor: int) -> float:
     return float(report(s)["motors"][motor - 1]["gain"])
 
 
-def square_heading_err_deg(s: dict, square_s: tuple[float, float] = SQUARE_S) -> float:
+def square_heading_err_deg(s: dict, square_s: tuple[float, float]) -> float:
     log = read_telemetry(s["log"])
     mission_s = log["t_s"] - (log["t_s"][-1] - s["sim_s"])  # the CSV has the loop's clock
     legs = (mission_s >= square_s[0]) & (mission_s < square_s[1])
@@ -148,8 +179,8 @@ def test_two_motors_at_70_percent_are_measured_weak(seed: int) -> None:
 
 @pytest.mark.parametrize("seed", SEEDS)
 def test_the_calibration_does_not_worsen_the_square_s_heading(seed: int) -> None:
-    before = square_heading_err_deg(run("square-fabrication", seed, calibrated=False))
-    after = square_heading_err_deg(run("square-fabrication", seed))
+    before = heading_err_deg("square-fabrication", seed, calibrated=False)
+    after = heading_err_deg("square-fabrication", seed)
     assert after <= max(before, 0.5), (before, after)
 
 
@@ -161,8 +192,8 @@ def test_the_calibration_does_not_worsen_the_square_s_heading(seed: int) -> None
     "nothing to halve (README, motor self-test)",
 )
 def test_the_calibration_halves_the_square_s_heading_error() -> None:
-    before = [square_heading_err_deg(run("square-fabrication", n, False)) for n in SEEDS]
-    after = [square_heading_err_deg(run("square-fabrication", n)) for n in SEEDS]
+    before = [heading_err_deg("square-fabrication", n, calibrated=False) for n in SEEDS]
+    after = [heading_err_deg("square-fabrication", n) for n in SEEDS]
     assert all(a <= 0.5 * b for a, b in zip(after, before)), (before, after)
 
 
@@ -181,8 +212,6 @@ def test_the_motors_stray_field_is_measured_and_taken_out_of_the_compass(seed: i
         assert set(kept) == set(STRAY_UT), done["msg"]
         for motor, want in STRAY_UT.items():
             assert np.abs(np.array(kept[motor]) - want).max() < 0.5, (motor, kept[motor])
-    before = square_heading_err_deg(
-        run("square-interference", seed, calibrated=False), INTERFERENCE_SQUARE_S
-    )
-    after = square_heading_err_deg(s, INTERFERENCE_SQUARE_S)
+    before = heading_err_deg("square-interference", seed, calibrated=False)
+    after = heading_err_deg("square-interference", seed)
     assert before > 3.0 and after <= 2.0, (before, after)
