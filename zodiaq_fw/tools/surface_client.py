@@ -204,7 +204,7 @@ class SurfaceClient:
             self._quiet_until_s = 0.0
             if reply.seq == self._pair_seq:
                 # The robot answers a pair it heard whole twice: leave the water to the second
-                # copy (its air time after this one; wasted when this was it, the first lost).
+                # copy (its air time after this one; wasted if the first was lost and this is it).
                 self._pair_seq = None
                 self._quiet_until_s = now + air_time_s(len(packet.payload)) + SECOND_COPY_GAP_S
             elif reply.seq == self._last_reply_seq:
