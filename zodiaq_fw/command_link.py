@@ -53,6 +53,7 @@ from zodiaq_fw.link.frames import (
     Report,
     Status,
     UndecodableCommandError,
+    completes_pair,
     decode_command,
     encode_reply,
     split_seq,
@@ -77,13 +78,6 @@ def pair_wait_s(frame_n: int) -> float:
     Long enough for the odd copy to arrive and be acknowledged by our modem, then the usual delay.
     """
     return REPLY_DELAY_S + air_time_s(frame_n) + PING_AIR_TIME_S + PAIR_MARGIN_S
-
-
-def pair_heard_whole(held_seq: int, seq: int) -> bool:
-    """Whether seq is the odd copy of the pair whose even copy drew the held reply held_seq."""
-    held_number, held_attempt = split_seq(held_seq)
-    number, attempt = split_seq(seq)
-    return number == held_number and held_attempt % 2 == 0 and attempt == held_attempt + 1
 
 
 PAIR_WAIT_S = pair_wait_s(MIN_COMMAND_LEN)  # 0.81 s for the 8-byte commands (the urgent ones)
@@ -234,7 +228,7 @@ class CommandLink:
         if self._timer is not None:
             self._timer.cancel()
         self._due = self._held = None
-        if held is not None and pair_heard_whole(held.seq, scheduled.seq):
+        if held is not None and completes_pair(held.seq, scheduled.seq):
             scheduled = dataclasses.replace(scheduled, copies=2)
         loop = asyncio.get_running_loop()
         self._held = scheduled

@@ -15,6 +15,7 @@ from zodiaq_fw.link.auth import (
     History,
     ReplayGuard,
     Verdict,
+    completes_pair,
     compute_tag,
     make_seq,
     split_seq,
@@ -196,3 +197,11 @@ def test_any_interleaving_runs_each_number_once_and_answers_each_seq_once(
     assert answered == sorted(set(answered)), f"want strictly increasing, got {answered}"
     ran = list(verdicts)
     assert ran == sorted(ran) and all(n > start_number for n in ran), f"ran {ran}"
+
+
+def test_completes_pair_only_for_the_odd_copy_right_after_its_even_one() -> None:
+    assert completes_pair(make_seq(4, 2), make_seq(4, 3))
+    assert not completes_pair(make_seq(4, 1), make_seq(4, 2)), "an odd frame is no pair's copy"
+    assert not completes_pair(make_seq(4, 2), make_seq(4, 5)), "another attempt's odd copy"
+    assert not completes_pair(make_seq(4, 2), make_seq(5, 3)), "another command's"
+    assert not completes_pair(make_seq(4, 2), make_seq(4, 2)), "the same frame twice"

@@ -74,6 +74,14 @@ def split_seq(seq: int) -> tuple[int, int]:
     return seq >> ATTEMPT_BITS, seq & (MAX_ATTEMPTS - 1)
 
 
+def completes_pair(copy_seq: int, seq: int) -> bool:
+    """Whether seq is the acknowledged (odd) copy that follows copy_seq, the unacknowledged (even)
+    copy of the same pair (docs/link.md section 3): both frames of one attempt."""
+    copy_number, copy_attempt = split_seq(copy_seq)
+    number, attempt = split_seq(seq)
+    return number == copy_number and copy_attempt % 2 == 0 and attempt == copy_attempt + 1
+
+
 @dataclass(frozen=True)
 class History:
     """What the robot did with the HISTORY_DEPTH command numbers before a reply's own number n.

@@ -69,6 +69,7 @@ from zodiaq_fw.link.auth import NUMBER_MAX as NUMBER_MAX
 from zodiaq_fw.link.auth import SEQ_LEN as SEQ_LEN
 from zodiaq_fw.link.auth import SEQ_MAX as SEQ_MAX
 from zodiaq_fw.link.auth import History as History
+from zodiaq_fw.link.auth import completes_pair as completes_pair
 from zodiaq_fw.link.auth import make_seq as make_seq
 from zodiaq_fw.link.auth import split_seq as split_seq
 from zodiaq_fw.link.commands import Command, CommandId, NakReason, decode_args

@@ -51,6 +51,13 @@ PAIR_ABOVE_LOSS = 0.15
 # end of the first to the end of the second, the second's air time and this (the robot's transmit
 # guard, both serial lines, slack), s.
 SECOND_COPY_GAP_S = 0.3
+
+
+def _second_copy_s(reply_n: int) -> float:
+    """How long after the first copy of an n-byte reply the second has arrived, s."""
+    return air_time_s(reply_n) + SECOND_COPY_GAP_S
+
+
 # A reply to REPORT carries the report: this much longer on the water than the others, s (the
 # round trips the retry timer learns are those of the short replies).
 REPORT_EXTRA_S = air_time_s(frames.REPORT_REPLY_LEN) - air_time_s(frames.REPLY_LEN)
@@ -59,6 +66,11 @@ REPORT_EXTRA_S = air_time_s(frames.REPORT_REPLY_LEN) - air_time_s(frames.REPLY_L
 def _extra_s(cmd: Command) -> float:
     """How much longer than the usual reply cmd's reply takes, s."""
     return REPORT_EXTRA_S if isinstance(cmd, ReportCommand) else 0.0
+
+
+def _reply_len(cmd: Command) -> int:
+    """Bytes of the robot's reply to cmd."""
+    return frames.REPORT_REPLY_LEN if isinstance(cmd, ReportCommand) else frames.REPLY_LEN
 
 
 MODE_NAMES = {code: mode.value for mode, code in MODE_CODES.items()} | {
@@ -206,7 +218,7 @@ class SurfaceClient:
                 # The robot answers a pair it heard whole twice: leave the water to the second
                 # copy (its air time after this one; wasted if the first was lost and this is it).
                 self._pair_seq = None
-                self._quiet_until_s = now + air_time_s(len(packet.payload)) + SECOND_COPY_GAP_S
+                self._quiet_until_s = now + _second_copy_s(len(packet.payload))
             elif reply.seq == self._last_reply_seq:
                 continue  # the second copy of a reply already taken in
             self._last_reply_seq = reply.seq
@@ -253,7 +265,7 @@ class SurfaceClient:
         if wait_s:
             wait_s += _extra_s(order.command)
             if paired:  # a pair heard whole is answered twice: the second copy comes this late
-                wait_s += air_time_s(frames.REPLY_LEN) + _extra_s(order.command) + SECOND_COPY_GAP_S
+                wait_s += _second_copy_s(_reply_len(order.command))
         got = await self._await_reply(order, wait_s)
         self._loss = (1.0 - LOSS_GAIN) * self._loss + LOSS_GAIN * (0.0 if got else 1.0)
         if got or not order.outcome.live:
@@ -295,7 +307,8 @@ class SurfaceClient:
             else:
                 self._copy_sent = seq
             return None
-        self._pair_seq = seq if self._copy_sent == seq - 1 else None
+        paired = self._copy_sent is not None and frames.completes_pair(self._copy_sent, seq)
+        self._pair_seq = seq if paired else None
         range_m = await self._modem.unicast_ack(self._robot, frame)  # LinkError to the caller
         if range_m is not None:
             self._acked = (seq, self._now())
