@@ -486,6 +486,26 @@ def test_motors_hat_brown_out_is_seen_and_set_up_again(
     assert got == pytest.approx([0.5] * 4, abs=1e-3), hats[0x61].throttles()
 
 
+def test_motors_quick_check_sees_a_hat_that_stopped_taking_writes(
+    bus: SimI2CBus, clock: FakeClock, make_bank: Callable[[SimI2CBus], MotorBank]
+) -> None:
+    """The once-a-second check (full=False: MODE1 and the inputs of the motor written last) sees
+    a stuck chip as soon as a motor on it was told something new, not only at the full read."""
+    hats = _hats(bus, clock)
+    bank = make_bank(bus)
+    bank.set_throttles([0.5] * 12)
+    assert bank.hat_ok(0x61, full=False)
+    hats[0x61].frozen = True  # ACKs every write, takes none; MODE1 still reads as set up
+    bank.set_throttles([0.5] * 12)  # nothing new told: nothing to see yet
+    assert bank.hat_ok(0x61, full=False)
+    bank.set_throttles([0.5] * 5 + [0.3] + [0.5] * 6)  # M6 (on 0x61) told 0.3
+    assert not bank.hat_ok(0x61, full=False)
+    assert bank.hat_ok(0x60, full=False) and bank.hat_ok(0x62, full=False)
+    hats[0x61].frozen = False
+    bank.set_throttles([0.5] * 5 + [0.4] + [0.5] * 6)
+    assert bank.hat_ok(0x61, full=False)
+
+
 def test_motors_write_failure_names_motor_hat_and_bus_and_retries(
     bus: SimI2CBus, clock: FakeClock, make_bank: Callable[[SimI2CBus], MotorBank]
 ) -> None:

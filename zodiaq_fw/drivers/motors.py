@@ -190,6 +190,8 @@ class MotorBank:
         self._last: list[float] = [math.nan] * len(self._wiring)
         # What was last asked of each motor (before polarity), whether or not it reached the chip.
         self._commanded: list[float | None] = [None] * len(self._wiring)
+        # Per HAT address, the motor (index) written last: what the quick check reads back.
+        self._written_last: dict[int, int] = {}
         self.missing: dict[int, str] = {}  # HAT address -> why it could not be set up
         for address in self.hat_addresses:
             try:
@@ -244,13 +246,15 @@ class MotorBank:
 
         A mismatch is read twice; two reads that disagree are not a lost set-up but a bus that
         lies, and raise ActuatorWriteError, as does a HAT that does not answer. full=False reads
-        MODE1 alone (2 bytes on the wire, not 68): enough to see a chip that reset (it wakes
-        asleep, without auto-increment); only a wrong MODE1 goes on to the full read.
+        MODE1 and the inputs of the motor written last (12 bytes on the wire, not 68): a chip
+        that reset wakes asleep, without auto-increment; one that stopped taking writes (stuck)
+        no longer holds what its motor was last told, and in flight every motor is told something
+        new all the time. Only a mismatch there goes on to the full read.
         """
         hat = f"motor HAT (PCA9685) @{address:#04x} on {self.bus_name}"
         with self._lock:
             try:
-                if not full and self._read_mode1(address) == _MODE1_AI:
+                if not full and self._quick_ok(address):
                     return True
                 first = self._read_back(address)
                 if self._holds(address, first):
@@ -262,6 +266,20 @@ class MotorBank:
         if second != first:
             raise ActuatorWriteError(f"{hat}: read-back differs between two reads (bus noise?)")
         return False
+
+    def _quick_ok(self, address: int) -> bool:
+        """MODE1 as set up, and the inputs of the HAT's motor written last as it was told (its
+        PWM pin is taken as full on: the full read checks it)."""
+        if self._read_mode1(address) != _MODE1_AI:
+            return False
+        i = self._written_last.get(address)
+        if i is None or not math.isfinite(self._last[i]):
+            return True
+        inputs = bytearray(8)  # IN+ then IN- (adjacent channels, _targets)
+        with I2CDevice(self._i2c, address, probe=False) as device:
+            device.write_then_readinto(bytes([self._targets[i][1]]), inputs)
+        drive = _duty(inputs, 0) - _duty(inputs, 1)
+        return abs(drive - self._last[i] * self._wiring[i].polarity) <= _READBACK_TOLERANCE
 
     def _read_mode1(self, address: int) -> int:
         mode1 = bytearray(1)
@@ -382,6 +400,7 @@ class MotorBank:
                         failures.append((w, err))
                     else:
                         self._last[i] = throttles[i]
+                        self._written_last[w.hat_address] = i
             finally:
                 if direct:
                     self._i2c.unlock()
