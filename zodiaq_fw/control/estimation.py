@@ -222,8 +222,10 @@ MAG_RANGE_UT = (15.0, 80.0)  # the Earth's field anywhere, after hard-iron remov
 IMU_FROZEN_S = 1.0  # every raw axis unchanged this long: a stuck chip
 # Temperature and humidity both exactly unchanged over three 0.5 Hz readings: a stuck SHT31. Its
 # noise is tens of counts on each word, so a live one repeats both words about once in 6,000
-# readings, and twice running practically never.
-ENV_FROZEN_S = 4.0
+# readings, and twice running practically never. Three readings span two periods (4 s) give or
+# take the bus's jitter: a threshold of exactly 4 s missed a 5 s freeze when the third reading
+# came a few microseconds early; half a period less counts three readings whatever the jitter.
+ENV_FROZEN_S = 3.0
 HULL_TEMP_RANGE_C = (-40.0, 125.0)  # the SHT31's range: outside it the reading is a lie
 
 
