@@ -222,12 +222,16 @@ class _Zonotope:
     spin_cap: np.ndarray  # (12,) sigma_i w_cap: speed = x * spin_cap
 
 
+# L of a 4x4 Jacobian's Cholesky factorisation as _cholesky returns it.
+_Factor = tuple[float, float, float, float, float, float, float, float, float, float]
+
+
 class _Warm(NamedTuple):
     """The last tick's speed solution, what the next tick's one-step solve (_solve_warm) needs."""
 
     a: np.ndarray  # the columns it was solved with (compared by identity)
     free: tuple[bool, ...]  # (12,) the free motors, 0 <= s_i < b_i
-    jinv: np.ndarray  # (4, 4) (A_F A_F^T + mu I)^-1
+    factor: _Factor  # the Cholesky factor of A_F A_F^T + mu I (_cholesky)
     ax: np.ndarray  # (4,) A x
 
 
@@ -483,12 +487,12 @@ def _wins(
     return math.isfinite(now_reach) and reach > now_reach * (1.0 + reach_gain)
 
 
-def _newton_step(jac: np.ndarray, grad: np.ndarray) -> tuple[list[float], float, float]:
-    """(jac + mu I)^-1 grad for the symmetric positive semi-definite 4x4 jac, mu = _MU (a
-    Levenberg-Marquardt guard for fewer than four free motors), by Cholesky written out (numpy's
-    solver costs more at this size), with its squared length and its slope grad.step."""
+def _cholesky(jac: np.ndarray) -> _Factor:
+    """L of (jac + mu I) = L L^T for the symmetric positive semi-definite 4x4 jac, mu = _MU (a
+    Levenberg-Marquardt guard for fewer than four free motors), written out on plain floats
+    (numpy's factorisation costs more at this size): (l00, l10, l20, l30, l11, l21, l31, l22,
+    l32, l33)."""
     (a00, a01, a02, a03), (_, a11, a12, a13), (_, _, a22, a23), (_, _, _, a33) = jac.tolist()
-    b0, b1, b2, b3 = grad.tolist()
     l00 = math.sqrt(a00 + _MU)
     l10, l20, l30 = a01 / l00, a02 / l00, a03 / l00
     l11 = math.sqrt(max(a11 + _MU - l10 * l10, _MU))
@@ -496,6 +500,13 @@ def _newton_step(jac: np.ndarray, grad: np.ndarray) -> tuple[list[float], float,
     l22 = math.sqrt(max(a22 + _MU - l20 * l20 - l21 * l21, _MU))
     l32 = (a23 - l30 * l20 - l31 * l21) / l22
     l33 = math.sqrt(max(a33 + _MU - l30 * l30 - l31 * l31 - l32 * l32, _MU))
+    return l00, l10, l20, l30, l11, l21, l31, l22, l32, l33
+
+
+def _chol_solve(factor: _Factor, b: list[float]) -> list[float]:
+    """(L L^T)^-1 b for the factor _cholesky made (forward, then back substitution)."""
+    l00, l10, l20, l30, l11, l21, l31, l22, l32, l33 = factor
+    b0, b1, b2, b3 = b
     y0 = b0 / l00
     y1 = (b1 - l10 * y0) / l11
     y2 = (b2 - l20 * y0 - l21 * y1) / l22
@@ -504,10 +515,17 @@ def _newton_step(jac: np.ndarray, grad: np.ndarray) -> tuple[list[float], float,
     z2 = (y2 - l32 * z3) / l22
     z1 = (y1 - l21 * z2 - l31 * z3) / l11
     z0 = (y0 - l10 * z1 - l20 * z2 - l30 * z3) / l00
+    return [z0, z1, z2, z3]
+
+
+def _newton_step(jac: np.ndarray, grad: np.ndarray) -> tuple[list[float], float, float]:
+    """(jac + mu I)^-1 grad (see _cholesky), with its squared length and its slope grad.step."""
+    b = grad.tolist()
+    z0, z1, z2, z3 = z = _chol_solve(_cholesky(jac), b)
     return (
-        [z0, z1, z2, z3],
+        z,
         z0 * z0 + z1 * z1 + z2 * z2 + z3 * z3,
-        b0 * z0 + b1 * z1 + b2 * z2 + b3 * z3,
+        b[0] * z0 + b[1] * z1 + b[2] * z2 + b[3] * z3,
     )
 
 
@@ -632,18 +650,17 @@ def allocate_ft(
     warm = None
     if prev is not None and prev.a is a and a is z.a:  # same columns, so z.bounds is b
         warm = _solve_warm(a, bound, z.bounds, target, state.prices, prev)
-    if warm is None:
-        lam, x, iterations = _solve(a, bound, target, state.prices)
-        s = lam @ a
-        free = (s >= 0.0) & (s < bound)
-        jac = (a * free) @ a.T + _MU * np.eye(4)
-        ax = a @ x
-        next_warm = _Warm(a, tuple(free.tolist()), np.linalg.inv(jac), ax)
-    else:
+    if warm is not None:
         lam, x, ax = warm
         iterations = 1
         assert prev is not None
-        next_warm = _Warm(a, prev.free, prev.jinv, ax)
+        next_warm = _Warm(a, prev.free, prev.factor, ax)
+    else:
+        lam, x, iterations = _solve(a, bound, target, state.prices)
+        s = lam @ a
+        free = (s >= 0.0) & (s < bound)
+        ax = a @ x
+        next_warm = _Warm(a, tuple(free.tolist()), _cholesky((a * free) @ a.T), ax)
     # sigma x w_cap; + 0.0: no -0.0 for a motor at rest. x * (sigma w_cap) is (sigma x) w_cap to
     # the bit (sigma = +-1), one product fewer in the steady tick. (_ZERO: see its comment.)
     speeds = x * (z.spin_cap if spins is z.spins else spins * model.cap_radps) + _ZERO
@@ -765,7 +782,7 @@ def _solve_warm(
     lam: np.ndarray,
     warm: _Warm,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """The steady tick's speed solve: one Newton step with the last tick's inverse Jacobian.
+    """The steady tick's speed solve: one Newton step with the last tick's Jacobian factor.
 
     warm holds the last tick's solution, solved with these columns a (bound: b). If the step
     ends with the same motors free, the whole step stayed in one piece of the piecewise quadratic
@@ -774,8 +791,9 @@ def _solve_warm(
     The products and the clip x = clip(s, 0, b) in numpy, the 12 motors' free test on plain
     floats (bounds: b as floats).
     Returns (lam, x, A x), or None when that does not hold (then _solve)."""
-    lam = lam + warm.jinv.dot(target - warm.ax)  # .dot: what @ does, cheaper (see _grant)
-    s = lam.dot(a)
+    step = _chol_solve(warm.factor, (target - warm.ax).tolist())
+    lam = lam + np.array(step)
+    s = lam.dot(a)  # .dot: what @ does, cheaper (see _grant)
     if tuple([0.0 <= si < bi for si, bi in zip(s.tolist(), bounds)]) != warm.free:
         return None
     x = np.minimum(np.maximum(s, _ZERO), bound)
