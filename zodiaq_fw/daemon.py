@@ -73,10 +73,10 @@ TickObserver = Callable[[Mapping[str, Any]], None]
 # Largest planar acceleration an operator may ask for (m/s^2): far beyond what 12 flagella give,
 # so only nonsense is refused.
 MAX_PLANAR_ACCEL_MPS2 = 0.1
-# Every motor HAT's MODE1 (a reset shows there) and the inputs of the motor written to it last (a
-# chip that stopped taking writes shows there) are read back this often, and the IMU's mode
-# register (s); every HAT's whole set-up and drive registers every FULL_HAT_CHECK_S (68 bytes a
-# HAT: once a second that was 4 % of the 50 kHz bus).
+# Every motor HAT's MODE1 (a reset shows there) and the inputs of its motor told most since they
+# were last read (a chip that stopped taking writes shows there) are read back this often, and the
+# IMU's mode register (s); every HAT's whole set-up and drive registers every FULL_HAT_CHECK_S (68
+# bytes a HAT: once a second that was 4 % of the 50 kHz bus).
 HEALTH_CHECK_S = 1.0
 FULL_HAT_CHECK_S = 10.0
 # A part that fails this many reads (or gives this many implausible samples) in a row is set up

@@ -190,8 +190,10 @@ class MotorBank:
         self._last: list[float] = [math.nan] * len(self._wiring)
         # What was last asked of each motor (before polarity), whether or not it reached the chip.
         self._commanded: list[float | None] = [None] * len(self._wiring)
-        # Per HAT address, the motor (index) written last: what the quick check reads back.
-        self._written_last: dict[int, int] = {}
+        # What each motor's inputs were last read back holding (its throttle; NaN: unknown, never
+        # read or the HAT failed a transfer since): the quick check reads the motor told most
+        # since then. Kept through a set-up: a chip that takes no writes still holds those.
+        self._confirmed: list[float] = [math.nan] * len(self._wiring)
         self.missing: dict[int, str] = {}  # HAT address -> why it could not be set up
         for address in self.hat_addresses:
             try:
@@ -246,10 +248,11 @@ class MotorBank:
 
         A mismatch is read twice; two reads that disagree are not a lost set-up but a bus that
         lies, and raise ActuatorWriteError, as does a HAT that does not answer. full=False reads
-        MODE1 and the inputs of the motor written last (12 bytes on the wire, not 68): a chip
-        that reset wakes asleep, without auto-increment; one that stopped taking writes (stuck)
-        no longer holds what its motor was last told, and in flight every motor is told something
-        new all the time. Only a mismatch there goes on to the full read.
+        MODE1 and the inputs of one motor (12 bytes on the wire, not 68): a chip that reset wakes
+        asleep, without auto-increment; one that stopped taking writes (stuck) no longer holds
+        what its motors were told since, so the motor read is the one whose command moved
+        farthest from what its inputs were last read holding (the largest error the chip can
+        have now). Only a mismatch there goes on to the full read.
         """
         hat = f"motor HAT (PCA9685) @{address:#04x} on {self.bus_name}"
         with self._lock:
@@ -258,6 +261,9 @@ class MotorBank:
                     return True
                 first = self._read_back(address)
                 if self._holds(address, first):
+                    for i, w in enumerate(self._wiring):
+                        if w.hat_address == address:
+                            self._confirmed[i] = self._last[i]
                     return True
                 second = self._read_back(address)
             except OSError as err:
@@ -268,18 +274,26 @@ class MotorBank:
         return False
 
     def _quick_ok(self, address: int) -> bool:
-        """MODE1 as set up, and the inputs of the HAT's motor written last as it was told (its
-        PWM pin is taken as full on: the full read checks it)."""
+        """MODE1 as set up, and the inputs of the HAT's motor told most since last read back as
+        it was told (its PWM pin is taken as full on: the full read checks it)."""
         if self._read_mode1(address) != _MODE1_AI:
             return False
-        i = self._written_last.get(address)
-        if i is None or not math.isfinite(self._last[i]):
+        moved = [
+            (abs(self._last[i] - c) if c == c else math.inf, i)  # c != c: never read back
+            for i, (w, c) in enumerate(zip(self._wiring, self._confirmed))
+            if w.hat_address == address and math.isfinite(self._last[i])
+        ]
+        if not moved:
             return True
+        _, i = max(moved)
         inputs = bytearray(8)  # IN+ then IN- (adjacent channels, _targets)
         with I2CDevice(self._i2c, address, probe=False) as device:
             device.write_then_readinto(bytes([self._targets[i][1]]), inputs)
         drive = _duty(inputs, 0) - _duty(inputs, 1)
-        return abs(drive - self._last[i] * self._wiring[i].polarity) <= _READBACK_TOLERANCE
+        if abs(drive - self._last[i] * self._wiring[i].polarity) > _READBACK_TOLERANCE:
+            return False
+        self._confirmed[i] = self._last[i]
+        return True
 
     def _read_mode1(self, address: int) -> int:
         mode1 = bytearray(1)
@@ -323,7 +337,7 @@ class MotorBank:
         with self._lock:
             for i, (w, polarity) in enumerate(zip(self._wiring, polarities)):
                 if w.polarity != polarity:
-                    self._last[i] = math.nan
+                    self._last[i] = self._confirmed[i] = math.nan
             self._wiring = tuple(
                 dataclasses.replace(w, polarity=int(p)) for w, p in zip(self._wiring, polarities)
             )
@@ -400,7 +414,6 @@ class MotorBank:
                         failures.append((w, err))
                     else:
                         self._last[i] = throttles[i]
-                        self._written_last[w.hat_address] = i
             finally:
                 if direct:
                     self._i2c.unlock()
@@ -427,7 +440,7 @@ class MotorBank:
         whose command does not change."""
         for i, w in enumerate(self._wiring):
             if w.hat_address == address:
-                self._last[i] = math.nan
+                self._last[i] = self._confirmed[i] = math.nan
                 self._registers[i] = None
 
     def _where(self, w: MotorWiring) -> str:
