@@ -248,7 +248,7 @@ class MotorBank:
 
         A mismatch is read twice; two reads that disagree are not a lost set-up but a bus that
         lies, and raise ActuatorWriteError, as does a HAT that does not answer. full=False reads
-        MODE1 and the inputs of one motor (12 bytes on the wire, not 68): a chip that reset wakes
+        MODE1 and the inputs of one motor (11 bytes on the wire, not 68): a chip that reset wakes
         asleep, without auto-increment; one that stopped taking writes (stuck) no longer holds
         what its motors were told since, so the motor read is the one whose command moved
         farthest from what its inputs were last read holding (the largest error the chip can
