@@ -803,6 +803,7 @@ class Daemon:
         loop = asyncio.get_running_loop()
         next_s = dict.fromkeys(HAT_PARTS, loop.time())
         next_full_s = dict.fromkeys(HAT_PARTS, loop.time())
+        failing = dict.fromkeys(HAT_PARTS, False)
         next_camera_s = loop.time()
         while True:
             now = loop.time()
@@ -811,10 +812,12 @@ class Daemon:
                 next_camera_s = now + CAMERA_CHECK_S
             for part, address in zip(HAT_PARTS, addresses):
                 if now >= next_s[part]:
-                    full = now >= next_full_s[part]
-                    failing = not await self._check_hat(part, address, full)
-                    next_s[part] = now + (HAT_RETRY_S if failing else HEALTH_CHECK_S)
-                    if full and not failing:
+                    # A HAT that failed its last check is read back whole until it passes: the
+                    # quick check reads one motor, which may hold what it is told on a stuck chip.
+                    full = failing[part] or now >= next_full_s[part]
+                    failing[part] = not await self._check_hat(part, address, full)
+                    next_s[part] = now + (HAT_RETRY_S if failing[part] else HEALTH_CHECK_S)
+                    if full and not failing[part]:
                         next_full_s[part] = now + FULL_HAT_CHECK_S
             if self.link is not None:
                 problem = self.link.problem

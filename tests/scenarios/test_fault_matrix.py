@@ -291,11 +291,12 @@ def test_a_stuck_hat_is_seen_whatever_the_phase_of_the_full_check(
 ) -> None:
     """A HAT that stops taking writes for 5 s, starting anywhere between two of the 10 s full
     read-backs: the once-a-second check (MODE1 and the motor told most since it was last read
-    back) finds it, so the failsafe always comes, within 4 s (measured 1.15-3.6 s over 20 phases
-    0.5 s apart; reading MODE1 alone, 12 of those 20 freezes were never seen)."""
+    back) finds it, the HAT is then read back whole until it passes, so the failsafe always comes
+    within the matrix's 3.5 s (measured 1.15-2.25 s over 20 phases 0.5 s apart; reading MODE1
+    alone, 12 of those 20 freezes were never seen)."""
     o = run("hat1", "stuck", LONG_S, FAULT_AT_S + after_s)
     assert [k for k, _, _ in o.failsafes] == ["motor_hat_lost"], f"{o.case}: {list(o.failsafes)}"
-    assert 0.0 < o.failsafes[0][2] <= 4.0, f"{o.case}: want it within 4 s, got {o.failsafes}"
+    assert 0.0 < o.failsafes[0][2] <= 3.5, f"{o.case}: want it within 3.5 s, got {o.failsafes}"
 
 
 # -- resets: set up again within 1 s of answering, depth and heading held ---------------------

@@ -489,8 +489,9 @@ def test_motors_hat_brown_out_is_seen_and_set_up_again(
 def test_motors_quick_check_sees_a_hat_that_stopped_taking_writes(
     bus: SimI2CBus, clock: FakeClock, make_bank: Callable[[SimI2CBus], MotorBank]
 ) -> None:
-    """The once-a-second check (full=False: MODE1 and the inputs of the motor written last) sees
-    a stuck chip as soon as a motor on it was told something new, not only at the full read."""
+    """The once-a-second check (full=False: MODE1 and the inputs of the motor told most since
+    they were last read back) sees a stuck chip as soon as a motor on it was told something new,
+    not only at the full read."""
     hats = _hats(bus, clock)
     bank = make_bank(bus)
     bank.set_throttles([0.5] * 12)
