@@ -63,14 +63,14 @@ def _second_copy_s(reply_n: int) -> float:
 REPORT_EXTRA_S = air_time_s(frames.REPORT_REPLY_LEN) - air_time_s(frames.REPLY_LEN)
 
 
-def _extra_s(cmd: Command) -> float:
-    """How much longer than the usual reply cmd's reply takes, s."""
-    return REPORT_EXTRA_S if isinstance(cmd, ReportCommand) else 0.0
-
-
 def _reply_len(cmd: Command) -> int:
     """Bytes of the robot's reply to cmd."""
     return frames.REPORT_REPLY_LEN if isinstance(cmd, ReportCommand) else frames.REPLY_LEN
+
+
+def _extra_s(cmd: Command) -> float:
+    """How much longer than the usual reply cmd's reply takes, s."""
+    return air_time_s(_reply_len(cmd)) - air_time_s(frames.REPLY_LEN)
 
 
 MODE_NAMES = {code: mode.value for mode, code in MODE_CODES.items()} | {
