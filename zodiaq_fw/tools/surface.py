@@ -125,6 +125,7 @@ class _ConsoleInput:
         self._loop = loop
         self._requests: queue.SimpleQueue[tuple[str, asyncio.Future[str | None]] | None]
         self._requests = queue.SimpleQueue()
+        self._pending: asyncio.Future[str | None] | None = None
         # Daemon: a thread blocked in input() must not keep the process alive after Ctrl-C.
         self._thread = threading.Thread(target=self._serve, name="surface-console", daemon=True)
         self._thread.start()
@@ -132,11 +133,17 @@ class _ConsoleInput:
     async def read_line(self, prompt: str) -> str | None:
         """The next line typed, None at end of input."""
         future: asyncio.Future[str | None] = self._loop.create_future()
+        self._pending = future
         self._requests.put((prompt, future))
         return await future
 
     def close(self) -> None:
+        """End the thread; wait for it (at most 1 s) unless it is blocked in input()."""
         self._requests.put(None)
+        if self._pending is None or self._pending.done():
+            # Idle between lines: it takes the None at once. Joining makes "ended" a fact
+            # when the session returns, not a race with the scheduler.
+            self._thread.join(timeout=1.0)
 
     def _serve(self) -> None:
         while (request := self._requests.get()) is not None:
