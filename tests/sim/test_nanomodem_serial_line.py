@@ -288,7 +288,11 @@ def test_a_pty_paces_replies_and_times_out_on_a_real_pause() -> None:
             # The longest command in one write is paced (74 ms), not timed out; then a "$" alone,
             # a pause of at least 10 ms after the line went quiet, and "?$?".
             os.write(host, b"$U00064" + bytes(64) + b"$")
-            await asyncio.sleep(0.01 + 72 * BYTE_S)
+            # The pause counts from the modem's own reading of the burst, not from this write:
+            # the loop may read the pty late, and a late start would eat the pause.
+            while len(robot.commands) < 2:
+                await asyncio.sleep(0.001)
+            await asyncio.sleep(0.01)
             os.write(host, b"?$?")
             out = await until(len(b"$U00064\r\nE\r\n" + STATUS_12V))
             await asyncio.sleep(0.05)

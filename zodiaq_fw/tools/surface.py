@@ -138,12 +138,13 @@ class _ConsoleInput:
         return await future
 
     def close(self) -> None:
-        """End the thread; wait for it (at most 1 s) unless it is blocked in input()."""
+        """End the thread; wait for it unless it is blocked in input()."""
         self._requests.put(None)
-        if self._pending is None or self._pending.done():
-            # Idle between lines: it takes the None at once. Joining makes "ended" a fact
-            # when the session returns, not a race with the scheduler.
-            self._thread.join(timeout=1.0)
+        pending = self._pending
+        if pending is None or (pending.done() and not pending.cancelled()):
+            # Idle between lines (a line answered its request): it takes the None at once, so
+            # the join cannot block, and "ended" is a fact when the session returns.
+            self._thread.join()
 
     def _serve(self) -> None:
         while (request := self._requests.get()) is not None:
