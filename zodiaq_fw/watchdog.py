@@ -15,6 +15,10 @@ from collections.abc import Callable
 
 log = logging.getLogger(__name__)
 
+CHECKS_PER_TIMEOUT = 10
+"""The thread looks every timeout_s / 10: the motors stop at most 1.1 timeout_s after the last
+feed (a thread waking 10 times a second costs nothing on the Pi)."""
+
 
 class LoopWatchdog:
     def __init__(
@@ -52,7 +56,7 @@ class LoopWatchdog:
 
     def _watch(self) -> None:
         stopped_for_s: float | None = None  # the feed time the last stop was for
-        while not self._closed.wait(self._timeout_s / 4.0):
+        while not self._closed.wait(self._timeout_s / CHECKS_PER_TIMEOUT):
             last = self._last_feed_s
             if self._clock() - last < self._timeout_s or stopped_for_s == last:
                 continue
