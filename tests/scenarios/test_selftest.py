@@ -215,3 +215,34 @@ def test_the_motors_stray_field_is_measured_and_taken_out_of_the_compass(seed: i
     before = heading_err_deg("square-interference", seed, calibrated=False)
     after = heading_err_deg("square-interference", seed)
     assert before > 3.0 and after <= 2.0, (before, after)
+
+
+# -- a failsafe during a pulse ------------------------------------------------------------------
+PULSE_FAULT = """
+name: selftest-imu-lost
+duration_s: 90
+seed: 1
+start: {depth_m: 1.0, heading_deg: 0}
+commands:
+  - {at_s: 0, cmd: hold}
+  - {at_s: 5, cmd: calibrate, what: motors, settle_s: 80}
+events:
+  - {at_s: 15, fault: {device: bno055, kind: garbage, duration_s: 30}}
+score_from_s: 5
+"""
+
+
+def test_the_imu_lost_during_a_pulse_ends_it_and_the_depth_is_held(tmp_path: Path) -> None:
+    # imu_lost keeps the mode and leaves no heading: the pulse must end on a depth hold, not run
+    # on for max_direct_s (it once drove the robot from 1 m to the floor).
+    path = tmp_path / "selftest-imu-lost.yaml"
+    path.write_text(PULSE_FAULT)
+    s = run_scenario(load_scenario(str(path)), seed=1, log_dir=tmp_path)
+    assert [f["kind"] for f in s["failsafes"]] == ["imu_lost"], s["failsafes"]
+    log = read_telemetry(s["log"])
+    mission_s = log["t_s"] - (log["t_s"][-1] - s["sim_s"])
+    fired_s = s["failsafes"][0]["at_s"]
+    after = mission_s > fired_s + 0.1
+    assert "DIRECT" not in np.asarray(log["mode"])[after], "want the pulse ended by the failsafe"
+    depth_err = np.abs(log["true_depth_m"] - 1.0).max()
+    assert depth_err < 0.05, f"want the depth held within 5 cm, got {depth_err:.3f} m off"

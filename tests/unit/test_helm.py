@@ -183,6 +183,47 @@ def test_without_depth_it_surfaces_blind_for_a_bounded_time() -> None:
     assert h.step(end_s, blind, snap(end_s, depth_age_s=9.0)).mode is Mode.IDLE
 
 
+def test_the_blind_ascent_is_not_started_again_by_a_later_failsafe() -> None:
+    h = holding(2.0)
+    blind = est(2.0, depth_ok=False)
+    h.step(1.5, blind, snap(1.5, depth_age_s=1.0))
+    end_s = 1.5 + CFG.blind_ascent_s
+    assert h.step(end_s, blind, snap(end_s, depth_age_s=9.0)).mode is Mode.IDLE
+    hot = snap(end_s + 30.0, depth_age_s=9.0, hull_temp_c=70.0)
+    for t in (end_s + 30.0, end_s + 50.0):  # over-temperature fires (SURFACE) 10 s on
+        assert h.step(t, blind, dataclasses.replace(hot, now_s=t)).mode is Mode.IDLE
+    assert h.safety.latched.keys() >= {FailsafeKind.OVER_TEMPERATURE}
+    assert h.execute(SurfaceCommand(), end_s + 60.0, blind, snap(end_s + 60.0)) is None
+    assert h.step(end_s + 60.0, blind, snap(end_s + 60.0, depth_age_s=9.0)).mode is Mode.IDLE
+    # Depth back, then lost again: a new loss, a new ascent.
+    h.step(end_s + 70.0, est(1.9), snap(end_s + 70.0))
+    h.execute(SurfaceCommand(), end_s + 71.0, est(1.9), snap(end_s + 71.0))
+    again = h.step(end_s + 72.0, blind, snap(end_s + 72.0, depth_age_s=1.5))
+    assert again.mode is Mode.BLIND
+
+
+def test_max_depth_ends_direct_throttles_and_refuses_them_until_cleared() -> None:
+    h = holding(2.4)
+    assert h.execute(MotorsCommand((0.7,) + (0.0,) * 11), 0.1, est(2.4), snap(0.1)) is None
+    assert h.step(0.2, est(2.4), snap(0.2, depth_m=2.4)).mode is Mode.DIRECT
+    deep = snap(1.0, depth_m=2.8)
+    sp = h.step(1.0, est(2.8), deep)
+    assert h.safety.action is Action.ASCEND
+    assert (sp.mode, sp.depth_m, any(sp.direct_throttles)) == (Mode.HOLD, 2.5, False), sp
+    again = h.execute(MotorsCommand((0.7,) + (0.0,) * 11), 1.1, est(2.8), deep)
+    assert again is NakReason.FAILSAFE_ACTIVE
+    assert h.execute(DepthCommand(2.0), 1.1, est(2.8), deep) is None
+
+
+def test_every_latched_failsafe_limits_the_commands_not_the_strongest_alone() -> None:
+    h = holding(2.6)
+    no_imu = est(2.8, heading_ok=False)
+    h.step(1.0, no_imu, snap(1.0, depth_m=2.8, imu_age_s=CFG.sensor_lost_s))
+    assert h.safety.action is Action.ASCEND  # max_depth, beside imu_lost's NO_HEADING
+    refused = h.execute(HeadingCommand(90.0), 1.1, no_imu, snap(1.1, depth_m=2.8, imu_age_s=2.0))
+    assert refused is NakReason.FAILSAFE_ACTIVE
+
+
 def test_depth_back_during_a_blind_ascent_surfaces_with_depth_control() -> None:
     h = holding(2.0)
     h.step(1.0, est(2.0, depth_ok=False), snap(1.0, depth_age_s=1.0))

@@ -366,6 +366,24 @@ def test_a_failsafe_that_keeps_the_mode_still_ends_a_pulse(action: Action) -> No
     assert h.mission is None and sp.mode is Mode.HOLD and h.take_selftest() is None
 
 
+def test_the_imu_lost_during_a_pulse_ends_it_on_a_depth_hold() -> None:
+    # imu_lost keeps the mode (NO_HEADING) and leaves no heading to hold: a hold of both would
+    # be refused and the pulse run on for max_direct_s, taking the robot to the floor.
+    h = Helm(LIMITS, SafetyConfig(), zero_depth=lambda: True, selftest_model=MODEL)
+    h.execute(HoldCommand(), 0.0, still(), snap(0.0))
+    h.execute(CALIBRATE, 0.1, still(), snap(0.1))
+    t = 0.1
+    while h.modes.mode is not Mode.DIRECT or not any(h.modes.direct):
+        h.step(t, still(), snap(t))
+        t += TICK_S
+    lost = still(1.2, heading_ok=False)
+    no_imu = dataclasses.replace(snap(t), depth_m=1.2, imu_age_s=SafetyConfig().sensor_lost_s)
+    sp = h.step(t, lost, no_imu)
+    assert h.mission is None and h.safety.action is Action.NO_HEADING
+    assert (sp.mode, sp.depth_m, sp.heading_hold) == (Mode.HOLD, 1.2, False), sp
+    assert not any(sp.direct_throttles)
+
+
 # -- magnetic interference --------------------------------------------------------------------
 EARTH_UT = np.array([0.0, 22.0, -42.0])  # ENU, as the simulated pool's
 

@@ -43,10 +43,12 @@ from zodiaq_fw.link.commands import (
     ClearCommand,
     Command,
     CommandLimits,
+    DepthCommand,
     HeadingCommand,
     HoldCommand,
     MissionAbortCommand,
     MissionStartCommand,
+    MotorsCommand,
     MotorStateCommand,
     MotorStateKind,
     NakReason,
@@ -68,6 +70,8 @@ MISSION_MODE_CODE = 4
 _ALLOWED_UNDER = {
     Action.MOTORS_OFF: (StopCommand,),
     Action.SURFACE: (StopCommand, SurfaceCommand),
+    # Under ASCEND the closed-loop commands are kept to max_depth_m; open-loop throttles are not.
+    Action.ASCEND: tuple(c for c in MOTION_COMMANDS if c is not MotorsCommand),
     Action.NO_HEADING: tuple(
         c
         for c in MOTION_COMMANDS
@@ -156,12 +160,13 @@ class Helm:
             case MissionAbortCommand():
                 if self.mission is not None:
                     self._drop_mission()
-                    # Hold where it is; with nothing known to hold, motors off.
-                    self._motion(HoldCommand() if est else StopCommand(), now_s, est)
+                    self._hold_here(now_s, est)
                 return None
-        action = self.safety.action
-        if action is not Action.NONE and action in _ALLOWED_UNDER:
-            if not isinstance(cmd, _ALLOWED_UNDER[action]):
+        # Every latched failsafe's limits, not the strongest one's alone: under ASCEND and
+        # NO_HEADING together, neither DIRECT nor a heading command.
+        for held in {f.action for f in self.safety.latched.values()}:
+            allowed = _ALLOWED_UNDER.get(held)
+            if allowed is not None and not isinstance(cmd, allowed):
                 return NakReason.FAILSAFE_ACTIVE
         if self.modes.mode is Mode.IDLE and not isinstance(cmd, (StopCommand, SurfaceCommand)):
             if (reason := validate(cmd, self.limits)) is not None:
@@ -193,9 +198,14 @@ class Helm:
             if isinstance(self.mission, MotorSelfTest) and self.modes.mode is Mode.DIRECT:
                 # Its pulse would run on for max_direct_s under a failsafe that keeps the mode
                 # (NO_HEADING, ASCEND): hold instead (the stronger actions follow below).
-                self._motion(HoldCommand() if est and est.depth_ok else StopCommand(), now_s, est)
+                self._hold_here(now_s, est)
             self._drop_mission()
             self.notes.append("mission aborted by a failsafe")
+        if self.modes.mode is Mode.DIRECT and any(f.action is Action.ASCEND for f in self.firings):
+            # Open-loop throttles know no depth limit: the closed loop takes over, and the
+            # setpoints' clamp to max_depth_m brings the robot up (DIRECT is refused under it).
+            self._hold_here(now_s, est)
+            self.notes.append("DIRECT throttles ended by a failsafe: holding depth")
         heading_ok = est is not None and est.heading_ok
         if action is Action.MOTORS_OFF:
             self.modes.idle()
@@ -291,10 +301,13 @@ class Helm:
         return None
 
     def _blind(self, now_s: float, est: Estimate | None, sp: Setpoints) -> Setpoints:
-        """Closed-loop modes with no valid depth: surface on a fixed thrust, for a bounded time."""
-        needs_depth = sp.mode in (Mode.HOLD, Mode.SURFACE)
-        if not needs_depth or (est is not None and est.depth_ok):
-            self._blind_since_s = None
+        """Closed-loop modes with no valid depth: surface on a fixed thrust, for a bounded time
+        counted from the first blind tick since depth was lost (a later failsafe's SURFACE, or
+        the operator's, does not start the count again)."""
+        if est is not None and est.depth_ok:
+            self._blind_since_s = None  # a later loss of depth gets an ascent of its own
+            return sp
+        if sp.mode not in (Mode.HOLD, Mode.SURFACE):
             return sp
         if self.safety.action < Action.SURFACE:
             return sp  # within sensor_lost_s: ride through on the filter's prediction
@@ -306,6 +319,19 @@ class Helm:
         self.modes.idle()
         self.notes.append("blind ascent ended after safety.blind_ascent_s: motors off")
         return self.modes.setpoints(now_s, None)
+
+    def _hold_here(self, now_s: float, est: Estimate | None) -> None:
+        """Hold where the robot is: depth and heading, depth alone without a heading, motors off
+        with no depth (never leave the motors as they were because a hold was refused)."""
+        if est is None or not est.depth_ok:
+            self.modes.idle()
+            return
+        if est.heading_ok:
+            cmd: Command = HoldCommand()
+        else:
+            cmd = DepthCommand(min(max(est.depth_m, 0.0), self.limits.max_depth_m))
+        if self._motion(cmd, now_s, est) is not None:
+            self.modes.idle()
 
     def _motion(self, cmd: Command, now_s: float, est: Estimate | None) -> NakReason | None:
         assert isinstance(cmd, MOTION_COMMANDS), cmd
