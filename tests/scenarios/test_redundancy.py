@@ -42,14 +42,15 @@ def variant(
     declared: tuple[int, ...] = (),
     config: tuple[tuple[str, str, Any], ...] = (),
     hat: str | None = None,
+    kind: str | None = None,
 ) -> Any:
     """The shipped scenario `name` with the allocator chosen, the plant's motors `failed`
     (flagellum gone), those `declared` failed by command at 0 s, config keys (section, key,
-    value) and the HAT its fault unplugs."""
+    value), the HAT its fault hits and the fault's kind (None: the scenario's)."""
     path = SCENARIOS / f"{name}.yaml"
     data = load_yaml(path.read_bytes(), str(path))
     tag = [allocation, *(f"m{m}" for m in failed), *(f"{k}-{v}" for _, k, v in config)]
-    data["name"] = "-".join([name, *tag, *([hat] if hat else [])])
+    data["name"] = "-".join([name, *tag, *([hat] if hat else []), *([kind] if kind else [])])
     overrides: dict[str, dict[str, Any]] = {"control": {"allocation": allocation}}
     for section, key, value in config:
         overrides.setdefault(section, {})[key] = value
@@ -58,9 +59,9 @@ def variant(
         data["plant"] = {**(data.get("plant") or {}), "failed_motors": list(failed)}
     declare = [{"at_s": 0, "cmd": "motor_state", "motor": m, "state": "failed"} for m in declared]
     data["commands"] = declare + list(data["commands"])
-    if hat is not None:
-        for event in data["events"]:
-            event["fault"]["device"] = hat
+    for event in data["events"] if hat or kind else []:
+        event["fault"]["device"] = hat or event["fault"]["device"]
+        event["fault"]["kind"] = kind or event["fault"]["kind"]
     return parse_scenario(data, str(path), SHIPPED_CONFIG)
 
 
@@ -73,8 +74,9 @@ def run(
     declared: tuple[int, ...] = (),
     config: tuple[tuple[str, str, Any], ...] = (),
     hat: str | None = None,
+    kind: str | None = None,
 ) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-    scn = variant(name, allocation, failed, declared, config, hat)
+    scn = variant(name, allocation, failed, declared, config, hat, kind)
     summary = run_scenario(scn, seed=seed, log_dir=RUNS_DIR / "redundancy")
     return summary, read_telemetry(summary["log"])
 
@@ -196,10 +198,10 @@ def test_square_with_any_one_motor_failed_seeds_2_to_5(motor: int, seed: int) ->
 
 
 def _hat_lost(
-    hat: str, action: str, seed: int, allocation: str
+    hat: str, action: str, seed: int, allocation: str, kind: str | None = None
 ) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     config = (("safety", "hat_lost_action", action),)
-    return run("failsafe-motor-hat-lost", seed, allocation, config=config, hat=hat)
+    return run("failsafe-motor-hat-lost", seed, allocation, config=config, hat=hat, kind=kind)
 
 
 HAT_LOST_AT_S = 30.0  # the scenario's fault
@@ -253,6 +255,26 @@ def test_a_lost_hat(allocation: str, action: str, hat: str, seed: int) -> None:
     )
     end = log["true_depth_m"][-1]
     assert end <= SURFACE_END_M + 0.05, f"{allocation} {hat} seed {seed}: ends at {end:.3f} m"
+
+
+@pytest.mark.parametrize("hat", sorted(HATS))
+def test_a_hat_that_stops_answering_with_its_motors_on_is_fought_by_the_other_eight(
+    hat: str,
+) -> None:
+    """The HAT NACKs for good but its chip keeps driving (a broken bus wire to a powered HAT):
+    its four motors keep their last throttles and nothing on the Pi can stop them. With `ft`
+    the other eight surface the robot holding the heading it had when SURFACE began (the pair
+    law's yaw authority is not enough for hat1: 106 deg, seed 1; README). Measured with ft, seed 1:
+    0.24-0.38 deg."""
+    summary, log = _hat_lost(hat, "surface", 1, "ft", kind="nack")
+    (firing,) = summary["failsafes"]
+    assert (firing["kind"], firing["action"]) == ("motor_hat_lost", "SURFACE"), firing
+    _, heading = held_errors(log, HAT_LOST_AT_S)  # held on the way up, let go at the top
+    assert heading <= 10.0, f"{hat}: want heading <= 10 deg, got {heading:.2f}"
+    reached = log["true_depth_m"][log["t_s"] >= HAT_LOST_AT_S].min()
+    assert reached <= 0.1 + SURFACE_NEAR_M, f"{hat}: want the top, got {reached:.3f} m"
+    deepest = log["true_depth_m"][log["t_s"] >= HAT_LOST_AT_S].max()
+    assert deepest <= 1.5 + 0.05, f"{hat}: sank to {deepest:.3f} m after the loss"
 
 
 def figures(seeds: tuple[int, ...] = SEEDS) -> None:
