@@ -7,8 +7,9 @@ Each seed builds a random scenario (commands every 20..120 s from the whole comm
 on a random part every 1..6 min, from 0.2 s to 20 s long), runs it, and checks what the issue
 asks of a long unattended run: the daemon never stops with an error (no exception escapes, no
 task dies), the event loop reports no error, every failsafe of the summary is in events.jsonl,
-and the process's resident memory grows by less than 5 MB between 10 % and 100 % of the run.
-Prints one line per seed and exits 1 if any check fails. A measurement, not a unit test.
+the process's resident memory grows by less than 5 MB between 10 % and 100 % of the run, and
+the telemetry CSV keeps the failsafes' promises (`safety_violations`). Prints one line per seed
+and exits 1 if any check fails. A measurement, not a unit test.
 
 --idle runs the `idle` scenario (nothing scripted, at 1 m) for --hours instead, and prints how
 fast the process's resident memory grows while it runs: MB per simulated hour, below 2 to pass.
@@ -28,10 +29,14 @@ import numpy as np
 
 from hw_sim.faults import FAULT_KINDS
 from hw_sim.runner import run_scenario
-from hw_sim.scenario import Scenario, load_scenario, parse_scenario
+from hw_sim.scenario import SHIPPED_CONFIG, Scenario, load_scenario, parse_scenario
 from hw_sim.world import FAULT_DEVICES
+from zodiaq_fw.config import SafetyConfig, load_config
+from zodiaq_fw.logs import read_telemetry
 
 MEMORY_GROWTH_LIMIT_MB = 5.0
+# How far past the max_depth failsafe's own depth the robot may go before its ascent turns it.
+MAX_DEPTH_OVERSHOOT_M = 0.1
 IDLE_GROWTH_LIMIT_MB_PER_H = 2.0
 # Idle growth is taken between these tenths of the run, both while it runs: before the first,
 # start-up fills buffers and caches; after the run, the summary copies the per-tick records.
@@ -69,7 +74,7 @@ def idle_growth(hours: float, log_dir: Path) -> tuple[float, dict[str, Any]]:
 
 def random_command(rng: np.random.Generator, at_s: float) -> dict[str, Any]:
     """One operator command, mostly sensible, sometimes refused (that is part of the soak)."""
-    pick = rng.integers(0, 12)
+    pick = rng.integers(0, 14)
     c: dict[str, Any] = {"at_s": round(at_s, 1)}
     match int(pick):
         case 0:
@@ -97,9 +102,40 @@ def random_command(rng: np.random.Generator, at_s: float) -> dict[str, Any]:
             c |= {"cmd": "motors", "throttles": {6: -0.5, 8: -0.5, 10: 0.5, 12: 0.5}}
         case 10:
             c |= {"cmd": "stop"}
-        case _:
+        case 11:
             c |= {"cmd": "surface"}
+        case _:  # minutes of DIRECT pulses or a slow turn, cut short by what comes next
+            c |= {"cmd": "calibrate", "what": str(rng.choice(["motors", "compass"]))}
     return c
+
+
+def safety_violations(log: dict[str, Any], cfg: SafetyConfig) -> list[str]:
+    """What the failsafes promise, checked on a run's telemetry (the CSV alone; true depth from
+    the simulator's columns): no open-loop throttles under ASCEND or a stronger action, motors
+    off under MOTORS_OFF, at most blind_ascent_s of BLIND thrust per loss of depth, and no
+    deeper than the max_depth failsafe's depth plus MAX_DEPTH_OVERSHOOT_M."""
+    t = log["t_s"]
+    mode, action = np.asarray(log["mode"]), np.asarray(log["fs_action"])
+    found = []
+
+    def first(bad: np.ndarray, what: str) -> None:
+        if bad.any():
+            i = int(np.argmax(bad))
+            found.append(f"{what} at t={t[i]:.2f} s ({int(bad.sum())} ticks)")
+
+    first((mode == "DIRECT") & np.isin(action, ["ASCEND", "SURFACE", "MOTORS_OFF"]), "DIRECT")
+    thr = np.column_stack([log[f"thr_{m}"] for m in range(1, 13)])
+    first((action == "MOTORS_OFF") & np.any(thr != 0.0, axis=1), "motors on under MOTORS_OFF")
+    tick_s = float(np.median(np.diff(t)))
+    no_depth = ~np.isfinite(log["depth_m"])
+    edges = np.flatnonzero(np.diff(np.r_[0, no_depth.astype(int), 0]))
+    for start, stop in zip(edges[::2], edges[1::2]):
+        blind_s = float(np.sum(mode[start:stop] == "BLIND")) * tick_s
+        if blind_s > cfg.blind_ascent_s + tick_s:
+            found.append(f"{blind_s:.1f} s of BLIND in one loss of depth from t={t[start]:.2f} s")
+    limit_m = cfg.max_depth_m + cfg.max_depth_margin_m + MAX_DEPTH_OVERSHOOT_M
+    first(log["true_depth_m"] > limit_m, f"deeper than {limit_m:.2f} m")
+    return found
 
 
 def random_scenario(seed: int, hours: float) -> dict[str, Any]:
@@ -146,7 +182,7 @@ def soak(seed: int, hours: float, log_dir: Path) -> tuple[bool, str]:
     events = [json.loads(line) for line in (Path(s["log"]).parent / "events.jsonl").open()]
     logged = [e for e in events if e["kind"] == "failsafe"]
     growth_mb = rss[10] - rss.get(1, rss[10])
-    problems = []
+    problems = safety_violations(read_telemetry(s["log"]), load_config(SHIPPED_CONFIG).safety)
     if s["loop_errors"]:
         problems.append(f"event loop errors: {s['loop_errors'][:3]}")
     if len(logged) != len(s["failsafes"]):

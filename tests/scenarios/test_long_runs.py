@@ -15,8 +15,15 @@ from pathlib import Path
 import pytest
 
 from hw_sim.runner import run_scenario
-from hw_sim.scenario import load_scenario, parse_scenario
-from hw_sim.soak import IDLE_GROWTH_LIMIT_MB_PER_H, idle_growth, random_scenario
+from hw_sim.scenario import SHIPPED_CONFIG, load_scenario, parse_scenario
+from hw_sim.soak import (
+    IDLE_GROWTH_LIMIT_MB_PER_H,
+    idle_growth,
+    random_scenario,
+    safety_violations,
+)
+from zodiaq_fw.config import load_config
+from zodiaq_fw.logs import read_telemetry
 
 
 def test_two_hours_of_normal_work_raise_no_false_alarm(tmp_path: Path) -> None:
@@ -43,6 +50,8 @@ def test_half_an_hour_of_random_commands_and_faults_survives(tmp_path: Path) -> 
         e for e in events if e["kind"] == "crash"
     ]
     assert sum(e["kind"] == "fault" for e in events) > 0, "want the faults to have been noticed"
+    safety = load_config(SHIPPED_CONFIG).safety
+    assert safety_violations(read_telemetry(s["log"]), safety) == []
 
 
 @pytest.mark.skipif(not Path("/proc/self/statm").exists(), reason="reads Linux /proc")
