@@ -407,7 +407,15 @@ class EnvSensorConfig:
         default=0x44, metadata=_meta(doc="I2C address", choices=(0x44, 0x45), hex=True)
     )
     rate_hz: float = field(
-        default=0.5, metadata=_meta(doc="read rate", unit="Hz", min=0.05, max=10.0)
+        default=0.5,
+        metadata=_meta(
+            # hull_sensor_lost fires 10 s (safety.py ENV_MAX_AGE_S) after the last valid reading:
+            # at 4 s a period, a fault of 5 s between two readings is still ridden through.
+            doc="read rate",
+            unit="Hz",
+            min=0.25,
+            max=10.0,
+        ),
     )
 
 

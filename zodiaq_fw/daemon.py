@@ -36,7 +36,8 @@ from zodiaq_fw.control.motor_monitor import MonitorModel, MonitorParams, Monitor
 from zodiaq_fw.control.motor_selftest import Model, MotorCal, SelftestReport
 from zodiaq_fw.control.pilot import Pilot, PilotOutput, PilotParams
 from zodiaq_fw.control.safety import (
-    UNCLEAN_RESTART_DEPTH_M,
+    ENV_MAX_AGE_S,
+    UNDER_WATER_M,
     Action,
     FailsafeKind,
     Firing,
@@ -91,8 +92,6 @@ HAT_LOST_S = 1.0
 # The modem is DEGRADED from its first failed `$?` poll and LOST once it has failed this long (s):
 # a few polls (command_link.RETRY_POLL_S apart) after the ack timeout of the first.
 MODEM_LOST_S = 3.0
-# Hull temperature and humidity older than this are not used by the safety rules (s).
-ENV_MAX_AGE_S = 10.0
 # The file in the state directory that keeps the motors declared failed (MOTOR_STATE), one
 # number a line: a restart mid-dive must not drive a motor the operator said is broken.
 FAILED_MOTORS_FILE = "failed_motors"
@@ -884,7 +883,15 @@ class Daemon:
             zero_age_s=None if e.zero is None else e.zero.age_s(self.platform.wall_time()),
             link_key_loaded=link is not None,
             env_sample_new=self._env_new,
+            hull_age_s=self._hull_age_s(now),
         )
+
+    def _hull_age_s(self, now: float) -> float:
+        """Seconds since the last valid hull reading, counted from ready at the earliest: one age
+        for the hull_sensor_lost failsafe and the sht31 health column."""
+        since = self._ready_s if self._ready_s is not None else now
+        env = self.estimator.env
+        return now - max(env.t_s if env is not None else -math.inf, since)
 
     async def _tick(self, now: float, dt_s: float, late_s: float = 0.0) -> None:
         """One control tick at loop time now, dt_s after the last; late_s after it was due."""
@@ -982,7 +989,7 @@ class Daemon:
             "ready",
             f"estimates ready: depth {est.depth_m:.3f} m, heading {est.heading_deg:.1f} deg",
         )
-        if self._unclean_start and est.depth_m > UNCLEAN_RESTART_DEPTH_M:
+        if self._unclean_start and est.depth_m > UNDER_WATER_M:
             self.helm.fire(
                 FailsafeKind.UNCLEAN_RESTART,
                 Action.SURFACE,
@@ -1083,12 +1090,11 @@ class Daemon:
         lost_s = self.cfg.safety.sensor_lost_s
         since = self._ready_s if self._ready_s is not None else now
         e = self.estimator
-        env_t = e.env.t_s if e.env is not None else since
         h = self._health
         return [
             h["ms5837"].code(now, now - max(e.depth_valid_s, since) >= lost_s),
             h["bno055"].code(now, now - max(e.imu_valid_s, since) >= lost_s),
-            h["sht31"].code(now, now - env_t > ENV_MAX_AGE_S),
+            h["sht31"].code(now, self._hull_age_s(now) > ENV_MAX_AGE_S),
             *[h[part].code(now) for part in HAT_PARTS],
             None if self.link is None else h["modem"].code(now),
         ]

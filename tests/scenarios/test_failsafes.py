@@ -21,6 +21,8 @@ from hw_sim.scenario import load_scenario
 from hw_sim.world import SimWorld
 from tests.scenarios.runs import RUNS_DIR
 from zodiaq_fw.config import SafetyConfig
+from zodiaq_fw.control.estimation import ENV_FROZEN_S
+from zodiaq_fw.control.safety import ENV_MAX_AGE_S
 from zodiaq_fw.logs import read_telemetry
 
 SEEDS = (1, 2, 3, 4, 5)
@@ -50,6 +52,14 @@ def first_latched_s(log: dict) -> float:
     return float(log["t_s"][rows[0]])
 
 
+def last_hull_change_s(log: dict, before_s: float) -> float:
+    """CSV time of the last row before before_s whose hull humidity differs from the row before
+    (the first tick after a new valid SHT31 reading: its noise makes every live reading new)."""
+    t, rh = log["t_s"], log["rh_pct"]
+    new = np.nonzero(np.diff(rh) != 0)[0] + 1
+    return float(t[new[t[new] < before_s][-1]])
+
+
 def max_throttle(log: dict, rows: np.ndarray) -> float:
     thr = np.array([log[f"thr_{i}"][rows] for i in range(1, 13)])
     return float(np.nanmax(np.abs(thr))) if thr.size else 0.0
@@ -68,6 +78,7 @@ def max_throttle(log: dict, rows: np.ndarray) -> float:
         ("failsafe-imu-lost", [("imu_lost", "NO_HEADING")]),
         ("failsafe-motor-hat-lost", [("motor_hat_lost", "SURFACE")]),
         ("failsafe-unclean-restart", [("unclean_restart", "SURFACE")]),
+        ("failsafe-hull-sensor-lost", [("hull_sensor_lost", "SURFACE")]),
     ],
 )
 def test_each_failsafe_fires_once_with_its_action(name: str, want: list, seed: int) -> None:
@@ -185,6 +196,67 @@ def test_motor_hat_lost_its_motors_undriven_and_the_robot_surfaces(seed: int) ->
     driven = log["driven_mask"][lost].astype(int)
     assert np.all(driven & 0x0F0 == 0), "want M5..M8 reported undriven"
     assert np.all(driven & 0xF0F == 0xF0F), "want the other eight driven"
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_hull_sensor_lost_surfaces_10_s_after_its_last_reading_and_clears_once_back(
+    seed: int,
+) -> None:
+    s = summary("failsafe-hull-sensor-lost", seed)
+    log = telemetry(s)
+    latched_s = first_latched_s(log)
+    silent_s = latched_s - last_hull_change_s(log, latched_s)
+    # One control tick (0.05 s) past ENV_MAX_AGE_S, give or take the CSV's rounding.
+    assert ENV_MAX_AGE_S <= silent_s + CSV_TIME_STEP_S <= ENV_MAX_AGE_S + 1.0, silent_s
+    assert s["surfaced_at_s"] is not None and s["surfaced_at_s"] - s["failsafes"][0]["at_s"] <= 90
+    replies = [(e["command"], e["reply"]) for e in s["link"]["exchanges"]]
+    assert replies == [
+        ("hold", "ACK"),
+        ("clear", "NAK FAILSAFE_ACTIVE"),  # at 90 s: the SHT31 is still gone
+        ("clear", "ACK"),  # at 150 s: it answers again
+        ("depth", "ACK"),
+    ], replies
+    latched = log["failsafes"] > 0
+    assert np.any(log["health_sht31"][latched] == 2), "want the SHT31 reported lost"
+    assert log["failsafes"][-1] == 0 and np.all(log["health_sht31"][-100:] == 0)
+
+
+@pytest.mark.parametrize(
+    ("kind", "silent_max_s"),
+    [
+        ("gone", ENV_MAX_AGE_S + 1.0),
+        # Frozen: the readings are the same from the fault on, but refused only once unchanged
+        # for ENV_FROZEN_S, so the last one taken counts from up to that much after the change.
+        ("stuck", ENV_MAX_AGE_S + ENV_FROZEN_S),
+    ],
+)
+def test_a_leak_with_the_hull_sensor_lost_mid_dive_still_surfaces(
+    kind: str, silent_max_s: float, tmp_path: Path
+) -> None:
+    """The exploration's finding F5: the SHT31 lost at 1.6 m, then a leak of 3 %RH/min that it
+    cannot see. Before hull_sensor_lost nothing fired until link_loss at 600 s."""
+    path = tmp_path / f"hull-{kind}-then-leak.yaml"
+    path.write_text(
+        f"""\
+name: hull-{kind}-then-leak
+duration_s: 150
+seed: 1
+start: {{depth_m: 1.6, heading_deg: 30}}
+commands:
+  - {{at_s: 0, cmd: hold}}
+events:
+  - {{at_s: 30, fault: {{device: sht31, kind: {kind}, duration_s: 120}}}}
+  - {{at_s: 60, leak: {{rh_pct_per_min: 3}}}}
+score_from_s: 5
+"""
+    )
+    s = run_scenario(load_scenario(str(path)), log_dir=tmp_path)
+    assert fired(s) == [("hull_sensor_lost", "SURFACE")], fired(s)
+    log = telemetry(s)
+    latched_s = first_latched_s(log)
+    silent_s = latched_s - last_hull_change_s(log, latched_s)
+    assert ENV_MAX_AGE_S <= silent_s + CSV_TIME_STEP_S <= silent_max_s, silent_s
+    assert s["surfaced_at_s"] is not None and s["surfaced_at_s"] - s["failsafes"][0]["at_s"] <= 90
 
 
 def test_loop_stall_the_watchdog_thread_stops_the_motors(tmp_path: Path) -> None:

@@ -229,7 +229,7 @@ def test_short_fault_fires_no_failsafe_and_holds(
 WANT_LONG: dict[str, list[tuple[str, str]]] = {
     "ms5837": [("depth_sensor_lost", "SURFACE")],
     "bno055": [("imu_lost", "NO_HEADING")],
-    "sht31": [],  # hull data go stale; nothing to do in 5 s
+    "sht31": [],  # hull data go stale; hull_sensor_lost only after 10 s without a valid reading
     "modem": [],  # link_loss only after link_loss_s (600 s)
 }
 

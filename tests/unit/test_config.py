@@ -408,6 +408,14 @@ BAD_VALUES = [
         "out of range",
         "0.3",
     ),
+    # Slower than a reading in 4 s, a 5 s SHT31 fault could fire hull_sensor_lost (10 s).
+    (
+        "env-slow",
+        _set(("sensors", "env", "rate_hz"), 0.2),
+        "sensors.env.rate_hz",
+        "out of range",
+        "0.2",
+    ),
     ("wiring-short", _truncate_wiring, "motors.wiring", "wrong length 11", "[{'motor': 1"),
     (
         "duplicate-motor",

@@ -8,7 +8,14 @@ import numpy as np
 import pytest
 
 from zodiaq_fw.config import SafetyConfig
-from zodiaq_fw.control.safety import Action, FailsafeKind, Safety, Snapshot, prearm
+from zodiaq_fw.control.safety import (
+    ENV_MAX_AGE_S,
+    Action,
+    FailsafeKind,
+    Safety,
+    Snapshot,
+    prearm,
+)
 from zodiaq_fw.link.commands import NakReason
 
 CFG = SafetyConfig()  # the shipped defaults (config/zodiaq.yaml repeats them)
@@ -29,6 +36,10 @@ def snap(now_s: float = 100.0, **changes: object) -> Snapshot:
     return dataclasses.replace(base, **changes)  # type: ignore[arg-type]
 
 
+# The daemon's snapshot of a hull sensor silent for just over ENV_MAX_AGE_S: no values either.
+HULL_LOST = {"hull_age_s": ENV_MAX_AGE_S + 0.05, "hull_temp_c": None, "hull_rh_pct": None}
+
+
 def kinds(safety: Safety) -> set[str]:
     return {k.label for k in safety.latched}
 
@@ -45,6 +56,7 @@ def kinds(safety: Safety) -> set[str]:
         ({"imu_age_s": 1.0}, FailsafeKind.IMU_LOST, Action.NO_HEADING),
         ({"hats_lost": (0x61,)}, FailsafeKind.MOTOR_HAT_LOST, Action.SURFACE),
         ({"loop_stalled": True}, FailsafeKind.LOOP_STALL, Action.SURFACE),
+        (HULL_LOST, FailsafeKind.HULL_SENSOR_LOST, Action.SURFACE),
     ],
 )
 def test_each_rule_fires_once_with_its_action(
@@ -69,6 +81,7 @@ def test_just_below_each_threshold_nothing_fires() -> None:
         imu_age_s=0.99,
         hull_rh_pct=84.9,
         hull_temp_c=59.9,
+        hull_age_s=ENV_MAX_AGE_S,
     )
     assert safety.update(near) == []
 
@@ -207,3 +220,51 @@ def test_a_lost_hat_may_be_flown_on_when_the_rest_hold(
     if want is Action.NONE:  # another HAT lost, the rest no longer hold: it surfaces then
         (worse,) = safety.update(snap(102.0, hats_lost=(0x60, 0x62)))
         assert worse.action is Action.SURFACE, worse
+
+
+@pytest.mark.parametrize(
+    ("where", "fires"),
+    [
+        ({}, True),  # holding at 1.5 m
+        ({"armed_s": None}, True),  # IDLE, but under water: it cannot see a leak either
+        ({"armed_s": None, "depth_m": 0.2}, False),  # IDLE at the surface: pre-arm's job
+        ({"armed_s": None, "depth_m": None}, False),  # IDLE, depth never known
+        ({"depth_m": 0.1}, True),  # surfacing: still out of IDLE
+    ],
+)
+def test_a_lost_hull_sensor_surfaces_out_of_idle_or_under_water(
+    where: dict[str, object], fires: bool
+) -> None:
+    safety = Safety(CFG)
+    fired = safety.update(snap(**{**HULL_LOST, **where}))
+    want = [(FailsafeKind.HULL_SENSOR_LOST, Action.SURFACE)] if fires else []
+    assert [(f.kind, f.action) for f in fired] == want, fired
+
+
+def test_a_hull_sensor_never_heard_is_lost_too() -> None:
+    safety = Safety(CFG)
+    (fired,) = safety.update(snap(**{**HULL_LOST, "hull_age_s": float("inf")}))
+    assert fired.kind is FailsafeKind.HULL_SENSOR_LOST and "ever" in fired.cause, fired
+
+
+def test_a_lost_hull_sensor_clears_once_it_answers_again() -> None:
+    safety = Safety(CFG)
+    safety.update(snap(100.0, **HULL_LOST))
+    cleared, kept = safety.clear(snap(101.0, **{**HULL_LOST, "hull_age_s": 11.0}))
+    assert cleared == [] and kept == [FailsafeKind.HULL_SENSOR_LOST], "still lost: refused"
+    back = snap(103.0, hull_age_s=0.5)
+    assert safety.update(back) == [] and kinds(safety) == {"hull_sensor_lost"}, "latched"
+    cleared, kept = safety.clear(back)
+    assert cleared == [FailsafeKind.HULL_SENSOR_LOST] and kept == []
+    assert safety.action is Action.NONE
+
+
+def test_a_lost_hull_sensor_clears_in_idle_at_the_surface() -> None:
+    """The robot came up and the operator stopped it: the sensor is still silent, but pre-arm
+    refuses the next dive (PREARM_HULL), so nothing is left for the failsafe to guard."""
+    safety = Safety(CFG)
+    safety.update(snap(100.0, **HULL_LOST))
+    up = snap(200.0, **{**HULL_LOST, "hull_age_s": 110.0, "armed_s": None, "depth_m": 0.1})
+    cleared, kept = safety.clear(up)
+    assert cleared == [FailsafeKind.HULL_SENSOR_LOST] and kept == []
+    assert prearm(up, CFG) is NakReason.PREARM_HULL

@@ -25,6 +25,10 @@ remember (the humidity baseline and slope window, how long the hull has been hot
 | loop_stall          | no control tick for loop_stall_s (1): the watchdog thread     | SURFACE    |
 |                     | stopped the motors; once the loop runs again it surfaces      |            |
 | unclean_restart     | restarted under water (> 0.3 m) after an unclean exit         | SURFACE    |
+| hull_sensor_lost    | no valid hull reading for ENV_MAX_AGE_S (10) while out of     | SURFACE    |
+|                     | IDLE or under water (> 0.3 m): leak and over_temperature are  |            |
+|                     | blind without it (a frozen SHT31 counts: its readings are     |            |
+|                     | refused)                                                      |            |
 """
 
 from __future__ import annotations
@@ -51,6 +55,7 @@ class FailsafeKind(IntEnum):
     MOTOR_HAT_LOST = 7
     LOOP_STALL = 8
     UNCLEAN_RESTART = 9
+    HULL_SENSOR_LOST = 10
 
     @property
     def label(self) -> str:
@@ -70,8 +75,13 @@ class Action(IntEnum):
 
 # Fresh enough for a pre-arm check: a sample older than this is not "fresh" (s).
 PREARM_SAMPLE_AGE_S = 1.0
-# A restart with the dive marker present surfaces when deeper than this (m).
-UNCLEAN_RESTART_DEPTH_M = 0.3
+# Deeper than this is under water (m): a restart with the dive marker present surfaces, and a
+# lost hull sensor fires even in IDLE.
+UNDER_WATER_M = 0.3
+# A hull reading older than this is stale (s): the leak and over-temperature rules do not use it,
+# and out of IDLE the hull sensor counts as lost. Five of the SHT31's 0.5 Hz readings: a short
+# fault is ridden through, and a leak (at most a few %RH/min) is not missed for long.
+ENV_MAX_AGE_S = 10.0
 # Hull humidity samples averaged for the leak baseline.
 BASELINE_SAMPLES = 5
 
@@ -81,8 +91,8 @@ class Snapshot:
     """The robot's state as the safety rules see it, at now_s (loop time, s).
 
     Ages are seconds since the last VALID sample (inf: never). depth_m is the estimate (None when
-    no valid depth has ever been seen). link_age_s is None when no link is configured.
-    armed_s is the time since leaving IDLE (None while IDLE).
+    no valid depth has ever been seen). hull_* are None once older than ENV_MAX_AGE_S. link_age_s
+    is None when no link is configured. armed_s is the time since leaving IDLE (None while IDLE).
     """
 
     now_s: float
@@ -100,6 +110,7 @@ class Snapshot:
     zero_age_s: float | None = 0.0  # age of the depth zero (s); None: no zero
     link_key_loaded: bool = True
     env_sample_new: bool = False  # hull_* come from a sample not seen before
+    hull_age_s: float = 0.0  # since the last valid hull reading (s; inf: never)
 
 
 @dataclass(frozen=True)
@@ -227,6 +238,19 @@ class Safety:
                     FailsafeKind.IMU_LOST,
                     Action.NO_HEADING,
                     f"no valid IMU sample for {_age(s.imu_age_s)}",
+                )
+            )
+        if s.hull_age_s > ENV_MAX_AGE_S and (
+            s.armed_s is not None or (s.depth_m is not None and s.depth_m > UNDER_WATER_M)
+        ):
+            # The only leak detector: without it a leak would go unseen until the electronics
+            # drown, so it surfaces as a leak does. In IDLE at the surface pre-arm refuses a dive.
+            out.append(
+                (
+                    FailsafeKind.HULL_SENSOR_LOST,
+                    Action.SURFACE,
+                    f"no valid hull reading for {_age(s.hull_age_s)}: a leak or over-temperature "
+                    "would not be seen",
                 )
             )
         if s.hats_lost:
