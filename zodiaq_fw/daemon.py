@@ -812,8 +812,9 @@ class Daemon:
                 next_camera_s = now + CAMERA_CHECK_S
             for part, address in zip(HAT_PARTS, addresses):
                 if now >= next_s[part]:
-                    # A HAT that failed its last check is read back whole until it passes: the
-                    # quick check reads one motor, which may hold what it is told on a stuck chip.
+                    # A HAT that failed its last check is read back whole and set up again until
+                    # it passes: the quick check reads one motor, which may hold what it is told
+                    # on a stuck chip, and so may all of them (MotorBank.hat_ok).
                     full = failing[part] or now >= next_full_s[part]
                     failing[part] = not await self._check_hat(part, address, full)
                     next_s[part] = now + (HAT_RETRY_S if failing[part] else HEALTH_CHECK_S)
@@ -828,7 +829,9 @@ class Daemon:
             await asyncio.sleep(HAT_RETRY_S)
 
     async def _check_hat(self, part: str, address: int, full: bool) -> bool:
-        """One HAT's health check; False while it fails (lost after HAT_LOST_S of that)."""
+        """One HAT's health check; False while it fails (lost after HAT_LOST_S of that). It
+        passes again only once a set-up's writes were seen to take (hal.MotorOutput.check_hat):
+        a stuck chip's read-back may match what it is told, and a set-up's writes are ACKed."""
         try:
             result = await self.motors.check_hat(address, full)
         except HardwareError as err:
@@ -1103,7 +1106,8 @@ class Daemon:
     ) -> None:
         """One telemetry row (logs.py TELEMETRY_COLUMNS, in that order, then the platform's truth
         columns); thr_* are the commanded throttles, driven_mask what reached the HATs (the
-        driver's cache is NaN where a write failed)."""
+        driver reports NaN where a write failed or the HAT failed a check and has not passed one
+        since)."""
         env = self.estimator.env
         driven = self.motors.last_throttles
         closed_loop = sp.mode in _CLOSED_LOOP

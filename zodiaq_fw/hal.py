@@ -405,15 +405,20 @@ class MotorOutput:
             self.bank.stop_all()
 
     async def check_hat(self, address: int, full: bool = True) -> str:
-        """Health check of one HAT: "ok", "reinit" (it had lost its set-up and was set up again)
-        or raises HardwareError (it does not answer, or setting it up failed). full=False: MODE1
-        only, unless it is wrong (MotorBank.hat_ok)."""
+        """Health check of one HAT: "ok", "reinit" (it had lost its set-up, or failed a check
+        before, and was set up again, the set-up's writes seen to take and read back whole) or
+        raises HardwareError (it does not answer, takes no writes, or setting it up failed).
+        full=False: MODE1 and one motor's inputs, unless they are wrong (MotorBank.hat_ok)."""
         assert self.bank is not None, "start() first"
         worker = self._platform.worker
         present = address not in self.bank.missing
         if present and await worker.call(self.bank.hat_ok, address, full):
             return "ok"
-        await worker.call(self.bank.setup_hat, address)
+        if not await worker.call(self.bank.setup_hat, address, True):
+            raise ActuatorWriteError(
+                f"motor HAT (PCA9685) @{address:#04x}: set up again, but it takes no writes "
+                "(stuck?)"
+            )
         if not await worker.call(self.bank.hat_ok, address):
             raise ActuatorWriteError(
                 f"motor HAT (PCA9685) @{address:#04x}: set up again, but it does not hold its "

@@ -77,8 +77,9 @@ TELEMETRY_COLUMNS: tuple[str, ...] = (
 commanded. failsafes: bitmask of latched failsafes (control/safety.py FailsafeKind bits);
 fs_action: the strongest failsafe action in force (NONE, SURFACE, ...); health_<part>: 0 ok,
 1 degraded (stale or recovering), 2 lost; driven_mask: bit i set when motor M(i+1)'s last write
-reached its HAT (what was really driven); tick_late_ms: how long after it was due the tick
-started (a tick that cannot keep its rate shows here); failed_mask: bit i set when motor M(i+1)
+reached its HAT and the HAT has passed its checks since it last failed one (what was really
+driven: a stuck chip ACKs writes it does not take); tick_late_ms: how long after it was due the
+tick started (a tick that cannot keep its rate shows here); failed_mask: bit i set when motor M(i+1)
 is left out of the allocation (declared failed, or on a lost HAT); wrench_*: the wrench the
 allocation achieves per its model, [tau_z (N m), Fx, Fy, Fz (N)] in the body frame about the CM;
 unalloc_*: the demand it could not give (demand less achieved, same units); scale_*: the share

@@ -68,6 +68,36 @@ events:
   - {{at_s: {at_s}, fault: {{device: {device}, kind: {kind}, duration_s: {fault_s}}}}}
 score_from_s: 5
 """
+# The fault exploration's findings F3 and F3b (a stuck HAT falsely reported as recovered): a
+# descent, where a heave motor sits at the cap, a heading motor barely moves and two are braked,
+# so a chip frozen in it reads back what it is told for seconds; and the BLIND ascent after the
+# depth sensor is gone, whose throttles are constant but for the heading hold's 0.003.
+DESCENT = """\
+name: {name}
+duration_s: {duration_s}
+seed: 1
+start: {{depth_m: 0.8, heading_deg: 0}}
+commands:
+  - {{at_s: 0, cmd: hold}}
+  - {{at_s: 10, cmd: depth, depth_m: 1.9}}
+events:
+  - {{at_s: {at_s}, fault: {{device: {device}, kind: {kind}, duration_s: {fault_s}}}}}
+score_from_s: 5
+"""
+BLIND = """\
+name: {name}
+duration_s: {duration_s}
+seed: 1
+start: {{depth_m: 2.0, heading_deg: 0}}
+commands:
+  - {{at_s: 0, cmd: hold}}
+events:
+  - {{at_s: 20, fault: {{device: ms5837, kind: gone, duration_s: 50}}}}
+  - {{at_s: {at_s}, fault: {{device: {device}, kind: {kind}, duration_s: {fault_s}}}}}
+score_from_s: 5
+"""
+# name -> (template, duration_s)
+SCENARIOS = {"turn": (SCENARIO, SCENARIO_S), "descent": (DESCENT, 35.0), "blind": (BLIND, 55.0)}
 
 
 @dataclass(frozen=True)
@@ -81,6 +111,8 @@ class Outcome:
     depth_err_m: np.ndarray  # |true depth - depth setpoint| (nan: no setpoint)
     heading_err_deg: np.ndarray  # |true heading - heading setpoint| wrapped (nan: none)
     hat_asleep_s: dict[str, float]  # time each HAT had its outputs off (SLEEP), from the fault on
+    mode: np.ndarray  # telemetry rows from the fault on
+    driven_mask: np.ndarray  # telemetry rows from the fault on
     answers_s: float  # when the faulty part answers again
 
     def fired(self) -> list[tuple[str, str]]:
@@ -126,15 +158,17 @@ def _asleep_s(samples: list[tuple[float, bool]], from_s: float, until_s: float) 
     return total
 
 
-RUNS: dict[tuple[str, str, float, float], Outcome] = {}
+RUNS: dict[tuple[str, str, float, float, str], Outcome] = {}
 
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory: pytest.TempPathFactory) -> Callable[..., Outcome]:
     base = tmp_path_factory.mktemp("fault-matrix")
 
-    def get(device: str, kind: str, fault_s: float, at_s: float = FAULT_AT_S) -> Outcome:
-        key = (device, kind, fault_s, at_s)
+    def get(
+        device: str, kind: str, fault_s: float, at_s: float = FAULT_AT_S, scenario: str = "turn"
+    ) -> Outcome:
+        key = (device, kind, fault_s, at_s, scenario)
         if key not in RUNS:
             RUNS[key] = _run(base, *key)
         return RUNS[key]
@@ -142,12 +176,16 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Callable[..., Outcome]:
     return get
 
 
-def _run(base: Path, device: str, kind: str, fault_s: float, at_s: float) -> Outcome:
+def _run(
+    base: Path, device: str, kind: str, fault_s: float, at_s: float, scenario: str = "turn"
+) -> Outcome:
     name = f"{device}-{kind}-{fault_s:g}s-at{at_s:g}"
+    name = name if scenario == "turn" else f"{scenario}-{name}"
+    template, duration_s = SCENARIOS[scenario]
     path = base / f"{name}.yaml"
     path.write_text(
-        SCENARIO.format(
-            name=name, duration_s=SCENARIO_S, at_s=at_s, device=device, kind=kind, fault_s=fault_s
+        template.format(
+            name=name, duration_s=duration_s, at_s=at_s, device=device, kind=kind, fault_s=fault_s
         )
     )
     changes: dict[str, list[tuple[float, bool]]] = {hat: [] for hat in HATS}
@@ -189,6 +227,8 @@ def _run(base: Path, device: str, kind: str, fault_s: float, at_s: float) -> Out
             hat: _asleep_s([(c - fault_loop_s, a) for c, a in samples], 0.0, end_s)
             for hat, samples in changes.items()
         },
+        mode=np.asarray(tel["mode"])[after],
+        driven_mask=np.asarray(tel["driven_mask"]).astype(int)[after],
         answers_s=_answers_s(device, kind, fault_s),
     )
 
@@ -292,11 +332,46 @@ def test_a_stuck_hat_is_seen_whatever_the_phase_of_the_full_check(
     """A HAT that stops taking writes for 5 s, starting anywhere between two of the 10 s full
     read-backs: the once-a-second check (MODE1 and the motor told most since it was last read
     back) finds it, the HAT is then read back whole until it passes, so the failsafe always comes
-    within the matrix's 3.5 s (measured 1.15-2.25 s over 20 phases 0.5 s apart; reading MODE1
+    within the matrix's 3.5 s (measured 1.1-2.2 s over 20 phases 0.5 s apart; reading MODE1
     alone, 12 of those 20 freezes were never seen)."""
     o = run("hat1", "stuck", LONG_S, FAULT_AT_S + after_s)
     assert [k for k, _, _ in o.failsafes] == ["motor_hat_lost"], f"{o.case}: {list(o.failsafes)}"
     assert 0.0 < o.failsafes[0][2] <= 3.5, f"{o.case}: want it within 3.5 s, got {o.failsafes}"
+
+
+HAT_MOTOR_BITS = {"hat0": 0x00F, "hat1": 0x0F0, "hat2": 0xF00}  # driven_mask bits of its motors
+
+
+@pytest.mark.parametrize(
+    ("scenario", "hat", "at_s", "bar_s"),
+    [
+        # Measured 3.40 s: for 2.0 s the chip drives what it is told (no read can see that
+        # freeze), then the next once-a-second check sees it and 1 s later it is lost.
+        pytest.param("descent", "hat1", 18.0, 3.5, id="descent"),
+        # Measured 1.70 s, BLIND's ascent going on (throttles constant within 0.003).
+        pytest.param("blind", "hat2", 40.0, 3.5, id="blind"),
+    ],
+)
+def test_a_stuck_hat_whose_read_back_matches_is_not_recovered_but_lost(
+    run: Callable[..., Outcome], scenario: str, hat: str, at_s: float, bar_s: float
+) -> None:
+    """A stuck chip frozen with registers that equal what it is told reads back right, and the
+    set-up's writes are ACKed: neither makes it recovered (the exploration's F3: recovered over
+    and over, the failsafe 7.6 s late; F3b: never lost while BLIND). It passes again only once
+    a set-up's writes were seen to take, and its motors are reported undriven until then."""
+    o = run(hat, "stuck", 30.0, at_s, scenario)
+    hat_lost = [at for kind, _, at in o.failsafes if kind == "motor_hat_lost"]
+    assert hat_lost and 0.0 < hat_lost[0] <= bar_s, (
+        f"{o.shown()}\nwant motor_hat_lost within {bar_s} s of the freeze"
+    )
+    if scenario == "blind":
+        lost_row = np.searchsorted(o.t_s, hat_lost[0])
+        assert o.mode[lost_row] == "BLIND", f"{o.case}: want it lost while BLIND"
+    assert o.of("recovered", hat) == [], f"{o.shown()}\nwant no 'recovered' while it is stuck"
+    faulted = o.of("fault", hat)
+    assert faulted, f"{o.shown()}\nwant a 'fault' for {hat}"
+    undriven = o.driven_mask[o.t_s > faulted[0] + 0.05] & HAT_MOTOR_BITS[hat]
+    assert np.all(undriven == 0), f"{o.case}: want {hat}'s motors undriven once it failed"
 
 
 # -- resets: set up again within 1 s of answering, depth and heading held ---------------------

@@ -504,7 +504,44 @@ def test_motors_quick_check_sees_a_hat_that_stopped_taking_writes(
     assert bank.hat_ok(0x60, full=False) and bank.hat_ok(0x62, full=False)
     hats[0x61].frozen = False
     bank.set_throttles([0.5] * 5 + [0.4] + [0.5] * 6)
+    assert not bank.hat_ok(0x61, full=False), "want no trust from a read-back alone"
+    assert bank.setup_hat(0x61, verify=True)
     assert bank.hat_ok(0x61, full=False)
+
+
+def test_motors_a_stuck_hat_holding_what_it_is_told_passes_only_once_its_writes_take(
+    bus: SimI2CBus, clock: FakeClock, make_bank: Callable[[SimI2CBus], MotorBank]
+) -> None:
+    """A chip frozen while driving what it is told (constant throttles) reads back right; once
+    it failed a check, it passes again only after a set-up whose writes were seen to take, and
+    its motors are reported undriven until then (whatever the writes' ACKs say)."""
+    hats = _hats(bus, clock)
+    bank = make_bank(bus)
+    told = [0.5] * 5 + [0.3] + [0.5] * 6
+    bank.set_throttles([0.5] * 12)
+    assert bank.hat_ok(0x61)  # every motor's inputs read back: M6 is the one told most next
+    hats[0x61].frozen = True
+    bank.set_throttles(told)
+    assert not bank.hat_ok(0x61, full=False)  # M6 still drives 0.5
+    on_61 = slice(4, 8)
+    assert all(math.isnan(t) for t in bank.last_throttles[on_61]), bank.last_throttles
+    assert not any(math.isnan(t) for t in bank.last_throttles[:4] + bank.last_throttles[8:])
+    bank.set_throttles([0.5] * 12)  # told again what it froze with: its registers match
+    assert not bank.hat_ok(0x61), "want a matching read-back of a failed HAT not to pass"
+    assert not bank.setup_hat(0x61, verify=True), "want the stuck chip's set-up seen not to take"
+    assert not bank.hat_ok(0x61)
+    assert all(math.isnan(t) for t in bank.last_throttles[on_61]), bank.last_throttles
+    hats[0x61].frozen = False
+    assert not bank.hat_ok(0x61), "want no trust before a set-up"
+    assert bank.setup_hat(0x61, verify=True)
+    assert bank.hat_ok(0x61)
+    assert bank.last_throttles == (0.5,) * 12
+    read_by: dict[bool, int] = {}
+    for verify in (False, True):  # False: the set-up at start-up, without the proof
+        bus.reset_stats()
+        bank.setup_hat(0x61, verify=verify)
+        read_by[verify] = bus.stats[0x61].bytes_read
+    assert read_by[True] == read_by[False] + 1, read_by  # MODE1 read back asleep
 
 
 def test_motors_write_failure_names_motor_hat_and_bus_and_retries(

@@ -194,6 +194,13 @@ class MotorBank:
         # read or the HAT failed a transfer since): the quick check reads the motor told most
         # since then. Kept through a set-up: a chip that takes no writes still holds those.
         self._confirmed: list[float] = [math.nan] * len(self._wiring)
+        # HATs that failed a check (read back wrong, or no answer), each with whether a set-up
+        # since saw its writes take (setup_hat(verify=True)). A chip that ACKs but takes no
+        # writes (stuck) reads back what it held, which is what it is told while the commands
+        # do not move (a braked motor, BLIND's constant throttles): a read-back alone does not
+        # clear it. Its motors are reported undriven until a full read-back after such a set-up
+        # passes.
+        self._doubted: dict[int, bool] = {}
         self.missing: dict[int, str] = {}  # HAT address -> why it could not be set up
         for address in self.hat_addresses:
             try:
@@ -210,15 +217,24 @@ class MotorBank:
         """Motor numbers wired to the HAT at address."""
         return tuple(w.motor for w in self._wiring if w.hat_address == address)
 
-    def setup_hat(self, address: int) -> None:
-        """(Re-)initialise one HAT (MODE1, prescaler, PWM pins) and rewrite its motors' outputs.
+    def setup_hat(self, address: int, verify: bool = False) -> bool:
+        """(Re-)initialise one HAT (MODE1, prescaler, PWM pins) and rewrite its motors' outputs;
+        False if verify and the chip did not take the set-up's writes (stuck).
 
         After a brown-out the chip is asleep with every output off. MotorKit's own set-up reads
         MODE1 and writes it back modified, which turns random read-back bytes into SLEEP or
         EXTCLK (EXTCLK sticks until a power cycle), so MODE1 and PRE_SCALE are then written as
         constants: asleep, prescaler, awake with auto-increment.
+
+        verify (a set-up after a failed check, not the one at start-up: a healthy run's traffic
+        stays as it was) reads MODE1 back while asleep: 4 bytes more on the wire, once per set-up.
+        A stuck chip holds whatever it froze with; written asleep it must read asleep here, and
+        written awake it must read awake at the full read-back after (hat_ok): no frozen value
+        passes both. It is the cheapest proof that writes take, with nothing to restore: the
+        outputs' own registers cannot prove it, as a freeze may hold just what they are told.
         """
         hat = f"motor HAT (PCA9685) @{address:#04x} on {self.bus_name}"
+        asleep = bytearray(1)
         with self._lock:
             try:
                 kit = MotorKit(i2c=self._i2c, address=address)
@@ -226,6 +242,8 @@ class MotorBank:
                 with device:
                     device.write(bytes([_MODE1, _MODE1_AI | _MODE1_SLEEP]))
                     device.write(bytes([_PRE_SCALE, _PRESCALE_1600_HZ]))
+                    if verify:
+                        device.write_then_readinto(bytes([_MODE1]), asleep)
                     device.write(bytes([_MODE1, _MODE1_AI]))
                 for i, w in enumerate(self._wiring):
                     if w.hat_address == address:
@@ -237,14 +255,19 @@ class MotorBank:
                 raise DeviceNotFoundError(f"{hat}: no answer") from err
             except OSError as err:
                 raise DeviceNotFoundError(f"{hat}: init failed: {err}") from err
+            took = not verify or (asleep[0] & ~_MODE1_RESTART) == (_MODE1_AI | _MODE1_SLEEP)
+            if verify:
+                self._doubted[address] = took
         self.missing.pop(address, None)
         on_hat = [i for i, w in enumerate(self._wiring) if w.hat_address == address]
         again = [i for i in on_hat if self._commanded[i] is not None]
         if again:
             self._write(again, [t or 0.0 for t in self._commanded], "setup_hat")
+        return took
 
     def hat_ok(self, address: int, full: bool = True) -> bool:
-        """Read the HAT back: True if it holds its set-up and every motor's commanded drive.
+        """Read the HAT back: True if it holds its set-up and every motor's commanded drive, and,
+        if it failed a check before, a set-up since saw its writes take (setup_hat(verify=True)).
 
         A mismatch is read twice; two reads that disagree are not a lost set-up but a bus that
         lies, and raise ActuatorWriteError, as does a HAT that does not answer. full=False reads
@@ -256,11 +279,17 @@ class MotorBank:
         """
         hat = f"motor HAT (PCA9685) @{address:#04x} on {self.bus_name}"
         with self._lock:
+            doubted = address in self._doubted
             try:
-                if not full and self._quick_ok(address):
+                if not full and not doubted and self._quick_ok(address):
                     return True
                 first = self._read_back(address)
                 if self._holds(address, first):
+                    if self._doubted.get(address) is False:
+                        # It reads right, but a chip that takes no writes may too: not before
+                        # a set-up has seen its writes take.
+                        return False
+                    self._doubted.pop(address, None)
                     for i, w in enumerate(self._wiring):
                         if w.hat_address == address:
                             self._confirmed[i] = self._last[i]
@@ -268,7 +297,9 @@ class MotorBank:
                 second = self._read_back(address)
             except OSError as err:
                 self._forget_hat(address)
+                self._doubted[address] = False
                 raise ActuatorWriteError(f"{hat}: no answer: {err}") from err
+            self._doubted[address] = False
         if second != first:
             raise ActuatorWriteError(f"{hat}: read-back differs between two reads (bus noise?)")
         return False
@@ -326,8 +357,14 @@ class MotorBank:
 
     @property
     def last_throttles(self) -> tuple[float, ...]:
-        """Throttles last written (before polarity), motor 1 first; NaN where a write failed."""
-        return tuple(self._last)
+        """Throttles last written (before polarity), motor 1 first; NaN where a write failed or
+        the motor's HAT failed a check and has not passed one since (its writes may not take)."""
+        if not self._doubted:
+            return tuple(self._last)
+        doubted = self._doubted
+        return tuple(
+            [math.nan if w.hat_address in doubted else t for w, t in zip(self._wiring, self._last)]
+        )
 
     def set_polarities(self, polarities: Sequence[int]) -> None:
         """Each motor's wiring polarity (+-1, motor 1 first), e.g. corrected by the self-test;
