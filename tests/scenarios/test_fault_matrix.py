@@ -345,10 +345,11 @@ HAT_MOTOR_BITS = {"hat0": 0x00F, "hat1": 0x0F0, "hat2": 0xF00}  # driven_mask bi
 @pytest.mark.parametrize(
     ("scenario", "hat", "at_s", "bar_s"),
     [
-        # Measured 3.40 s: for 2.0 s the chip drives what it is told (no read can see that
-        # freeze), then the next once-a-second check sees it and 1 s later it is lost.
+        # Measured 2.35 s (seeds 1-5: 1.3-2.35 s): the once-a-second check sees the freeze once
+        # a motor is told 2 PWM steps away from what it holds, and 1 s later it is lost.
         pytest.param("descent", "hat1", 18.0, 3.5, id="descent"),
-        # Measured 1.70 s, BLIND's ascent going on (throttles constant within 0.003).
+        # Measured 1.70 s (seeds 1-5: 1.65-1.7 s), BLIND's ascent going on (its throttles
+        # constant but for the heading hold's 0.003).
         pytest.param("blind", "hat2", 40.0, 3.5, id="blind"),
     ],
 )

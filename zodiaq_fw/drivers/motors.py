@@ -44,9 +44,11 @@ _FULL = 0x10  # bit 4 of LEDn_ON_H (full on) / LEDn_OFF_H (full off)
 _PRESCALE_1600_HZ = 3
 # MotorKit motorN -> (PWM, IN+, IN-) channels of the PCA9685 (adafruit_motorkit).
 _MOTOR_CHANNELS = {1: (8, 9, 10), 2: (13, 11, 12), 3: (2, 3, 4), 4: (7, 5, 6)}
-# A motor's drive read back from the chip matches what was commanded within this (12-bit PWM
-# plus MotorKit's double truncation).
-_READBACK_TOLERANCE = 0.002
+# A motor's drive read back from the chip matches what was commanded within this: int(0xFFFF |t|)
+# and the 12-bit PWM leave at most 0.00026 (1.06 steps of 1/4096, over every throttle), so 2 steps
+# keep a margin. At 0.002 (8 steps) a stuck chip passed while its commands wiggled around what it
+# held (the heading hold's 0.003 in a descent or BLIND): seen 0.3-14.9 s after the freeze.
+_READBACK_TOLERANCE = 2.0 / 4096.0
 WRITERS = ("direct", "motorkit")
 # Unchanged bytes between two changed ones are rewritten rather than a second transaction begun:
 # a transaction costs START, address, register and STOP (about 2.5 bytes of wire time).
