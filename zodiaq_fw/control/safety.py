@@ -255,7 +255,7 @@ class Safety:
             )
         if s.hats_lost:
             hats = ", ".join(f"{a:#04x}" for a in s.hats_lost)
-            cause = f"motor HAT {hats} does not answer and could not be set up again"
+            cause = f"motor HAT {hats} failed its checks (no answer, or its writes do not take)"
             if c.hat_lost_action == "continue" and s.hats_lost_holdable:
                 # Reported (latched, in the mask) but flown on: its motors are left out.
                 out.append((FailsafeKind.MOTOR_HAT_LOST, Action.NONE, f"{cause}; continuing"))
