@@ -129,9 +129,11 @@ def safety_violations(log: dict[str, Any], cfg: SafetyConfig) -> list[str]:
     tick_s = float(np.median(np.diff(t)))
     no_depth = ~np.isfinite(log["depth_m"])
     edges = np.flatnonzero(np.diff(np.r_[0, no_depth.astype(int), 0]))
+    most_ticks = round(cfg.blind_ascent_s / tick_s) + 1  # in ticks: no rounding of a median
     for start, stop in zip(edges[::2], edges[1::2]):
-        blind_s = float(np.sum(mode[start:stop] == "BLIND")) * tick_s
-        if blind_s > cfg.blind_ascent_s + tick_s:
+        blind_ticks = int(np.sum(mode[start:stop] == "BLIND"))
+        if blind_ticks > most_ticks:
+            blind_s = blind_ticks * tick_s
             found.append(f"{blind_s:.1f} s of BLIND in one loss of depth from t={t[start]:.2f} s")
     limit_m = cfg.max_depth_m + cfg.max_depth_margin_m + MAX_DEPTH_OVERSHOOT_M
     first(log["true_depth_m"] > limit_m, f"deeper than {limit_m:.2f} m")

@@ -112,6 +112,9 @@ def test_zero_depth_only_near_the_surface() -> None:
     assert h.execute(ZeroDepthCommand(), 0.0, est(1.0), snap()) is NakReason.NOT_AT_SURFACE
     assert h.execute(ZeroDepthCommand(), 0.0, None, snap()) is NakReason.NOT_AT_SURFACE
     assert zeroed == []
+    stale = est(0.1, depth_ok=False)  # surfacing blind: the last pressures are old
+    assert h.execute(ZeroDepthCommand(), 0.0, stale, snap()) is NakReason.NOT_AT_SURFACE
+    assert zeroed == []
     assert h.execute(ZeroDepthCommand(), 0.0, est(0.1), snap()) is None and zeroed == [1]
     failing, _ = helm(zero_ok=False)
     assert failing.execute(ZeroDepthCommand(), 0.0, est(0.1), snap()) is NakReason.NOT_AT_SURFACE

@@ -154,7 +154,12 @@ class Helm:
                     self.notes.append(f"M{int(motor)} declared {word}")
                 return None
             case ZeroDepthCommand():
-                if est is None or abs(est.depth_m) > ZERO_DEPTH_MAX_M or not self.zero_depth():
+                # Only on a fresh depth: the zero would be taken from the last valid pressures,
+                # however old (a robot surfacing blind is not at the surface it last measured).
+                at_surface = (
+                    est is not None and est.depth_ok and abs(est.depth_m) <= ZERO_DEPTH_MAX_M
+                )
+                if not at_surface or not self.zero_depth():
                     return NakReason.NOT_AT_SURFACE
                 return None
             case MissionAbortCommand():
