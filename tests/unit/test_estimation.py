@@ -206,3 +206,40 @@ def test_the_motors_stray_field_is_taken_out_before_the_heading() -> None:
     assert abs(off) > 7.0, f"the stray field should turn the heading, got {off:.2f} deg"
     fixed = (heading(biased, compensate=True) - reference + 180.0) % 360.0 - 180.0
     assert abs(fixed) < 1e-9, f"want the heading of the field without motors, got {fixed}"
+
+
+def test_after_a_gap_depth_is_back_only_on_samples_that_agree() -> None:
+    """After DEPTH_CONFIRM_AFTER_S without a valid sample, one plausible value among garbage is
+    not believed (it once was: 7.5 m at a true 0.2 m, after 100 s of garbage); three in a row
+    that agree are."""
+    from hw_sim.scenario import SHIPPED_CONFIG
+    from zodiaq_fw.config import load_config
+    from zodiaq_fw.control.depth_zero import DepthZero
+    from zodiaq_fw.control.estimation import (
+        DEPTH_CONFIRM_AFTER_S,
+        DEPTH_CONFIRM_SAMPLES,
+        DepthReading,
+        Estimator,
+    )
+    from zodiaq_fw.daemon import estimator_params
+
+    est = Estimator(estimator_params(load_config(SHIPPED_CONFIG)))
+    est.set_zero(DepthZero(101325.0, None))
+    pa_per_m = est.p.water_pa_per_m
+    raw = iter(range(1000, 100000))
+
+    def add(depth_m: float, t_s: float) -> str:
+        n = next(raw)  # raw values that change: not a frozen converter
+        return est.add_depth(DepthReading(101325.0 + depth_m * pa_per_m, 20.0, n, n), t_s)
+
+    assert add(0.2, 0.0) == "" and add(0.2, DT_S) == ""
+    t = 100.0  # a long gap: the jump allowance alone would pass anything in range
+    assert "1 of 3" in add(7.5, t), "want a lone plausible value after the gap held back"
+    assert "1 of 3" in add(0.21, t + DT_S), "want a sample that disagrees to start again"
+    for k in range(1, DEPTH_CONFIRM_SAMPLES - 1):
+        assert add(0.21, t + (k + 1) * DT_S) != ""
+    assert add(0.21, t + DEPTH_CONFIRM_SAMPLES * DT_S) == "", "want three that agree believed"
+    assert est.depth_valid_s == t + DEPTH_CONFIRM_SAMPLES * DT_S
+    # Without a gap, the usual check only: no wait.
+    assert add(0.21, t + (DEPTH_CONFIRM_SAMPLES + 1) * DT_S) == ""
+    assert DEPTH_CONFIRM_AFTER_S < t

@@ -216,6 +216,12 @@ DEPTH_BEYOND_LIMIT_M = 5.0  # deeper than max_depth_m by this: lying
 MAX_DEPTH_RATE_MPS = 0.25
 DEPTH_JUMP_MARGIN_M = 0.05  # plus this, for noise (25 sigma of one sample)
 DEPTH_FROZEN_S = 2.0  # raw D1 and D2 both unchanged this long: a stuck converter
+# After this long without a valid depth sample (s; the sensor gives one every 25 ms) the jump
+# allowance has grown wide: a garbage-spewing sensor's one plausible value among thousands once
+# passed it and was believed (7.5 m at a true 0.2 m). Depth then counts as back only after
+# DEPTH_CONFIRM_SAMPLES in a row, each within the allowance of the one before.
+DEPTH_CONFIRM_AFTER_S = 0.5
+DEPTH_CONFIRM_SAMPLES = 3
 G_MPS2 = 9.80665
 ACCEL_TOLERANCE_MPS2 = 3.0  # |accel| this far from g is not a slow robot
 MAG_RANGE_UT = (15.0, 80.0)  # the Earth's field anywhere, after hard-iron removal
@@ -227,6 +233,11 @@ IMU_FROZEN_S = 1.0  # every raw axis unchanged this long: a stuck chip
 # came a few microseconds early; half a period less counts three readings whatever the jitter.
 ENV_FROZEN_S = 3.0
 HULL_TEMP_RANGE_C = (-40.0, 125.0)  # the SHT31's range: outside it the reading is a lie
+
+
+def _within_depth_rate(change_m: float, dt_s: float) -> bool:
+    """A depth change the robot can make in dt_s (MAX_DEPTH_RATE_MPS, plus the noise margin)."""
+    return abs(change_m) <= MAX_DEPTH_RATE_MPS * max(dt_s, 0.0) + DEPTH_JUMP_MARGIN_M
 
 
 @dataclass(frozen=True)
@@ -331,6 +342,7 @@ class Estimator:
         self.imu_valid_s = -math.inf
         self._last_depth: tuple[float, float] | None = None  # (t_s, depth_m) of the last valid
         self._depth_freeze = _Freeze()
+        self._depth_candidates: list[tuple[float, float]] = []  # (t_s, depth_m), after a gap
         self._imu_freeze = _Freeze()
         self._env_freeze = _Freeze()
         self.env: HullReading | None = None  # the last valid hull reading
@@ -439,12 +451,30 @@ class Estimator:
             return f"depth {depth_m:.2f} m outside {DEPTH_MIN_M} .. {deepest_m:.1f} m"
         if self._last_depth is not None:
             t0_s, d0_m = self._last_depth
-            allowed_m = MAX_DEPTH_RATE_MPS * max(t_s - t0_s, 0.0) + DEPTH_JUMP_MARGIN_M
-            if abs(depth_m - d0_m) > allowed_m:
+            if t_s - t0_s > DEPTH_CONFIRM_AFTER_S:
+                return self._confirm_depth(depth_m, t_s, t_s - t0_s)
+            if not _within_depth_rate(depth_m - d0_m, t_s - t0_s):
                 return (
                     f"depth jumped {depth_m - d0_m:+.2f} m in {t_s - t0_s:.2f} s "
                     f"(the robot moves < {MAX_DEPTH_RATE_MPS} m/s)"
                 )
+        return ""
+
+    def _confirm_depth(self, depth_m: float, t_s: float, gap_s: float) -> str:
+        """After a gap in valid depth: "" once DEPTH_CONFIRM_SAMPLES samples in a row agree."""
+        chain = self._depth_candidates
+        if chain:
+            t0_s, d0_m = chain[-1]
+            near = t_s - t0_s <= DEPTH_CONFIRM_AFTER_S
+            if not (near and _within_depth_rate(depth_m - d0_m, t_s - t0_s)):
+                chain.clear()
+        chain.append((t_s, depth_m))
+        if len(chain) < DEPTH_CONFIRM_SAMPLES:
+            return (
+                f"depth {depth_m:.2f} m after {gap_s:.1f} s without a valid sample: "
+                f"{len(chain)} of {DEPTH_CONFIRM_SAMPLES} agreeing samples"
+            )
+        chain.clear()
         return ""
 
     def _check_imu(self, s: ImuSample, t_s: float) -> str:
