@@ -243,3 +243,41 @@ def test_after_a_gap_depth_is_back_only_on_samples_that_agree() -> None:
     # Without a gap, the usual check only: no wait.
     assert add(0.21, t + (DEPTH_CONFIRM_SAMPLES + 1) * DT_S) == ""
     assert DEPTH_CONFIRM_AFTER_S < t
+
+
+def test_a_heading_that_went_stale_restarts_from_the_compass() -> None:
+    """Predicted through an outage on the last yaw rate, the heading drifts; the first fix after
+    it is taken whole, not blended in at mag_gain (it once came back 66 deg off, valid)."""
+    from dataclasses import dataclass
+
+    from hw_sim.scenario import SHIPPED_CONFIG
+    from zodiaq_fw.config import load_config
+    from zodiaq_fw.control.depth_zero import DepthZero
+    from zodiaq_fw.control.estimation import DepthReading, Estimator
+    from zodiaq_fw.daemon import estimator_params
+
+    @dataclass(frozen=True)
+    class Imu:
+        accel_mps2: tuple[float, float, float]
+        mag_ut: tuple[float, float, float]
+        gyro_radps: tuple[float, float, float]
+        fusion_heading_deg: float | None = None
+
+    est = Estimator(estimator_params(load_config(SHIPPED_CONFIG)))
+    est.set_zero(DepthZero(101325.0, None))
+    est.add_depth(DepthReading(111000.0, 20.0, 1000, 2000), 0.0)
+    field = (0.0, -22.0, -42.0)
+    turning = Imu((0.0, 0.0, 9.80665), field, (0.0, 0.0, 0.2))  # the gyro says it turns
+    still = Imu((0.0, 0.0, 9.80665), field, (0.0, 0.0, 0.0))
+    assert est.add_imu(turning, 0.0) == ""
+    first = est.step(0.05, 0.05, 0.0)
+    assert first is not None
+    t = 0.05
+    while t < 40.0:  # no IMU: predicted on the last yaw rate
+        t += 0.05
+        est.step(t, 0.05, 0.0)
+    assert est.add_imu(still, t) == ""
+    back = est.step(t + 0.05, 0.05, 0.0)
+    assert back is not None and back.heading_ok
+    off = (back.heading_deg - first.heading_deg + 180.0) % 360.0 - 180.0
+    assert abs(off) < 1e-9, f"want the compass's heading after the outage, got {off:.2f} deg off"

@@ -349,6 +349,7 @@ class Estimator:
         self._pressures: list[float] = []
         self._pending_depths: list[float] = []
         self._pending_imu: ImuSample | None = None
+        self._restart_heading = False
 
     # -- inputs ----------------------------------------------------------------------------
     def set_zero(self, zero: DepthZero) -> None:
@@ -384,6 +385,9 @@ class Estimator:
         reason = self._check_imu(s, t_s)
         if reason:
             return reason
+        # A heading that went stale restarts from the compass: predicted on the last yaw rate
+        # through a 40 s outage it came back 66 deg off, and took 2 s to converge while valid.
+        self._restart_heading = self._restart_heading or t_s - self.imu_valid_s > self.p.fresh_s
         self.imu_valid_s = t_s
         self._pending_imu = s
         return ""
@@ -415,6 +419,9 @@ class Estimator:
         if imu is not None:
             self.roll_rad, self.pitch_rad = tilt_from_accel(imu.accel_mps2)
             rate = yaw_rate_from_gyro(imu.gyro_radps, self.roll_rad, self.pitch_rad)
+            if self._restart_heading:
+                self.heading_filter.heading_deg = None  # the next fix initialises it
+                self._restart_heading = False
             self.heading_filter.predict(dt_s, rate)
             mag_ut = self.compass.correct(imu.mag_ut)
             self.heading_filter.update(self._measured_heading(imu, mag_ut))
