@@ -352,8 +352,8 @@ def test_the_daemon_without_a_calibration_file_logs_nothing(tmp_path: Path) -> N
     assert logged == [] and daemon.motor_cal == MotorCal()
 
 
-@pytest.mark.parametrize("action", [Action.NO_HEADING, Action.ASCEND])
-def test_a_failsafe_that_keeps_the_mode_still_ends_a_pulse(action: Action) -> None:
+def _in_a_pulse() -> tuple[Helm, float]:
+    """A helm in HOLD whose self-test has just started its first pulse, and the time then."""
     h = Helm(LIMITS, SafetyConfig(), zero_depth=lambda: True, selftest_model=MODEL)
     h.execute(HoldCommand(), 0.0, still(), snap(0.0))
     h.execute(CALIBRATE, 0.1, still(), snap(0.1))
@@ -361,6 +361,12 @@ def test_a_failsafe_that_keeps_the_mode_still_ends_a_pulse(action: Action) -> No
     while h.modes.mode is not Mode.DIRECT or not any(h.modes.direct):
         h.step(t, still(), snap(t))
         t += TICK_S
+    return h, t
+
+
+@pytest.mark.parametrize("action", [Action.NO_HEADING, Action.ASCEND])
+def test_a_failsafe_that_keeps_the_mode_still_ends_a_pulse(action: Action) -> None:
+    h, t = _in_a_pulse()
     h.fire(FailsafeKind.LEAK, action, "a test", t)
     sp = h.step(t, still(), snap(t))
     assert h.mission is None and sp.mode is Mode.HOLD and h.take_selftest() is None
@@ -369,13 +375,7 @@ def test_a_failsafe_that_keeps_the_mode_still_ends_a_pulse(action: Action) -> No
 def test_the_imu_lost_during_a_pulse_ends_it_on_a_depth_hold() -> None:
     # imu_lost keeps the mode (NO_HEADING) and leaves no heading to hold: a hold of both would
     # be refused and the pulse run on for max_direct_s, taking the robot to the floor.
-    h = Helm(LIMITS, SafetyConfig(), zero_depth=lambda: True, selftest_model=MODEL)
-    h.execute(HoldCommand(), 0.0, still(), snap(0.0))
-    h.execute(CALIBRATE, 0.1, still(), snap(0.1))
-    t = 0.1
-    while h.modes.mode is not Mode.DIRECT or not any(h.modes.direct):
-        h.step(t, still(), snap(t))
-        t += TICK_S
+    h, t = _in_a_pulse()
     lost = still(1.2, heading_ok=False)
     no_imu = dataclasses.replace(snap(t), depth_m=1.2, imu_age_s=SafetyConfig().sensor_lost_s)
     sp = h.step(t, lost, no_imu)
