@@ -167,12 +167,8 @@ class Helm:
                     self._drop_mission()
                     self._hold_here(now_s, est)
                 return None
-        # Every latched failsafe's limits, not the strongest one's alone: under ASCEND and
-        # NO_HEADING together, neither DIRECT nor a heading command.
-        for held in {f.action for f in self.safety.latched.values()}:
-            allowed = _ALLOWED_UNDER.get(held)
-            if allowed is not None and not isinstance(cmd, allowed):
-                return NakReason.FAILSAFE_ACTIVE
+        if not self._allowed(type(cmd)):
+            return NakReason.FAILSAFE_ACTIVE
         if self.modes.mode is Mode.IDLE and not isinstance(cmd, (StopCommand, SurfaceCommand)):
             if (reason := validate(cmd, self.limits)) is not None:
                 return reason
@@ -206,17 +202,17 @@ class Helm:
                 self._hold_here(now_s, est)
             self._drop_mission()
             self.notes.append("mission aborted by a failsafe")
-        if self.modes.mode is Mode.DIRECT and any(f.action is Action.ASCEND for f in self.firings):
-            # Open-loop throttles know no depth limit: the closed loop takes over, and the
-            # setpoints' clamp to max_depth_m brings the robot up (DIRECT is refused under it).
-            self._hold_here(now_s, est)
-            self.notes.append("DIRECT throttles ended by a failsafe: holding depth")
         heading_ok = est is not None and est.heading_ok
         if action is Action.MOTORS_OFF:
             self.modes.idle()
         elif any(f.action is Action.SURFACE for f in self.firings):
             # On firing only: the operator may still STOP the motors afterwards.
             self.modes.surface(est.heading_deg if est is not None and heading_ok else math.nan)
+        if self.modes.mode is Mode.DIRECT and not self._allowed(MotorsCommand):
+            # DIRECT goes on only while a MOTORS command would be taken: under ASCEND the closed
+            # loop takes over, and the setpoints' clamp to max_depth_m brings the robot up.
+            self._hold_here(now_s, est)
+            self.notes.append("DIRECT throttles ended by a failsafe: holding depth")
         if action is Action.NO_HEADING or not heading_ok:
             self.modes.drop_heading()
         if self.mission is not None and est is not None:
@@ -324,6 +320,15 @@ class Helm:
         self.modes.idle()
         self.notes.append("blind ascent ended after safety.blind_ascent_s: motors off")
         return self.modes.setpoints(now_s, None)
+
+    def _allowed(self, kind: type) -> bool:
+        """A command of this kind is allowed under every latched failsafe, not the strongest
+        one's alone (under ASCEND and NO_HEADING together: neither DIRECT nor a heading)."""
+        for held in {f.action for f in self.safety.latched.values()}:
+            allowed = _ALLOWED_UNDER.get(held)
+            if allowed is not None and not issubclass(kind, allowed):
+                return False
+        return True
 
     def _hold_here(self, now_s: float, est: Estimate | None) -> None:
         """Hold where the robot is: depth and heading, depth alone without a heading, motors off
