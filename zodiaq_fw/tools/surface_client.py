@@ -58,19 +58,15 @@ def _second_copy_s(reply_n: int) -> float:
     return air_time_s(reply_n) + SECOND_COPY_GAP_S
 
 
-# A reply to REPORT carries the report: this much longer on the water than the others, s (the
-# round trips the retry timer learns are those of the short replies).
-REPORT_EXTRA_S = air_time_s(frames.REPORT_REPLY_LEN) - air_time_s(frames.REPLY_LEN)
-
-
 def _reply_len(cmd: Command) -> int:
     """Bytes of the robot's reply to cmd."""
     return frames.REPORT_REPLY_LEN if isinstance(cmd, ReportCommand) else frames.REPLY_LEN
 
 
-def _extra_s(cmd: Command) -> float:
-    """How much longer than the usual reply cmd's reply takes, s."""
-    return air_time_s(_reply_len(cmd)) - air_time_s(frames.REPLY_LEN)
+def _extra_s(reply_len: int) -> float:
+    """How much longer than the usual reply one of reply_len bytes is on the water, s (a reply
+    to REPORT carries the report; the round trips the retry timer learns are the short ones)."""
+    return air_time_s(reply_len) - air_time_s(frames.REPLY_LEN)
 
 
 MODE_NAMES = {code: mode.value for mode, code in MODE_CODES.items()} | {
@@ -224,7 +220,8 @@ class SurfaceClient:
             self._last_reply_seq = reply.seq
             if self._acked is not None and self._acked[0] == reply.seq:
                 # unambiguous: each seq is sent once
-                extra_s = REPORT_EXTRA_S if reply.report is not None else 0.0
+                reply_len = frames.REPLY_LEN if reply.report is None else frames.REPORT_REPLY_LEN
+                extra_s = _extra_s(reply_len)
                 self.timer.sample(now - self._acked[1] - extra_s)
                 self._acked = None
             for order in self.dispatcher.on_reply(reply, now):
@@ -263,7 +260,7 @@ class SurfaceClient:
             # No modem ack: #TO came 4 s after the packet, so a reply would be in by now.
             wait_s = 0.0 if range_m is None else self.timer.timeout_s
         if wait_s:
-            wait_s += _extra_s(order.command)
+            wait_s += _extra_s(_reply_len(order.command))
             if paired:  # a pair heard whole is answered twice: the second copy comes this late
                 wait_s += _second_copy_s(_reply_len(order.command))
         got = await self._await_reply(order, wait_s)
@@ -312,9 +309,8 @@ class SurfaceClient:
         range_m = await self._modem.unicast_ack(self._robot, frame)  # LinkError to the caller
         if range_m is not None:
             self._acked = (seq, self._now())
-            self._quiet_until_s = (
-                self._now() + min(self.timer.timeout_s, REPLY_DUE_S) + _extra_s(order.command)
-            )
+            reply_s = min(self.timer.timeout_s, REPLY_DUE_S) + _extra_s(_reply_len(order.command))
+            self._quiet_until_s = self._now() + reply_s
             order.range_m = range_m
         return range_m
 
