@@ -863,7 +863,8 @@ class Daemon:
         e = self.estimator
         since = self._ready_s if self._ready_s is not None else now  # nothing is late before
         env = e.env
-        env_fresh = env is not None and now - env.t_s <= ENV_MAX_AGE_S
+        hull_age_s = self._hull_age_s(now)
+        env_fresh = env is not None and hull_age_s <= ENV_MAX_AGE_S  # one age for all its uses
         link = self.link
         if link is None:
             link_age = None
@@ -886,7 +887,7 @@ class Daemon:
             zero_age_s=None if e.zero is None else e.zero.age_s(self.platform.wall_time()),
             link_key_loaded=link is not None,
             env_sample_new=self._env_new,
-            hull_age_s=self._hull_age_s(now),
+            hull_age_s=hull_age_s,
         )
 
     def _hull_age_s(self, now: float) -> float:
