@@ -43,13 +43,14 @@ def variant(
     config: tuple[tuple[str, str, Any], ...] = (),
     hat: str | None = None,
     kind: str | None = None,
+    preset: str | None = None,
 ) -> Any:
     """The shipped scenario `name` with the allocator chosen, the plant's motors `failed`
     (flagellum gone), those `declared` failed by command at 0 s, config keys (section, key,
-    value), the HAT its fault hits and the fault's kind (None: the scenario's)."""
+    value), the HAT its fault hits, the fault's kind (None: the scenario's), the plant's preset."""
     path = SCENARIOS / f"{name}.yaml"
     data = load_yaml(path.read_bytes(), str(path))
-    tag = [allocation, *(f"m{m}" for m in failed), *(f"{k}-{v}" for _, k, v in config)]
+    tag = [allocation, *(f"m{m}" for m in failed), *(str(v) for _, _, v in config)]
     data["name"] = "-".join([name, *tag, *([hat] if hat else []), *([kind] if kind else [])])
     overrides: dict[str, dict[str, Any]] = {"control": {"allocation": allocation}}
     for section, key, value in config:
@@ -57,6 +58,9 @@ def variant(
     data["config"] = overrides
     if failed:
         data["plant"] = {**(data.get("plant") or {}), "failed_motors": list(failed)}
+    if preset:
+        data["plant"] = {**(data.get("plant") or {}), "preset": preset}
+        data["name"] += f"-{preset}"
     declare = [{"at_s": 0, "cmd": "motor_state", "motor": m, "state": "failed"} for m in declared]
     data["commands"] = declare + list(data["commands"])
     for event in data["events"] if hat or kind else []:
@@ -75,8 +79,9 @@ def run(
     config: tuple[tuple[str, str, Any], ...] = (),
     hat: str | None = None,
     kind: str | None = None,
+    preset: str | None = None,
 ) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-    scn = variant(name, allocation, failed, declared, config, hat, kind)
+    scn = variant(name, allocation, failed, declared, config, hat, kind, preset)
     summary = run_scenario(scn, seed=seed, log_dir=RUNS_DIR / "redundancy")
     return summary, read_telemetry(summary["log"])
 
@@ -198,10 +203,16 @@ def test_square_with_any_one_motor_failed_seeds_2_to_5(motor: int, seed: int) ->
 
 
 def _hat_lost(
-    hat: str, action: str, seed: int, allocation: str, kind: str | None = None
+    hat: str,
+    action: str,
+    seed: int,
+    allocation: str,
+    kind: str | None = None,
+    preset: str | None = None,
 ) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     config = (("safety", "hat_lost_action", action),)
-    return run("failsafe-motor-hat-lost", seed, allocation, config=config, hat=hat, kind=kind)
+    name = "failsafe-motor-hat-lost"
+    return run(name, seed, allocation, config=config, hat=hat, kind=kind, preset=preset)
 
 
 HAT_LOST_AT_S = 30.0  # the scenario's fault
@@ -257,16 +268,18 @@ def test_a_lost_hat(allocation: str, action: str, hat: str, seed: int) -> None:
     assert end <= SURFACE_END_M + 0.05, f"{allocation} {hat} seed {seed}: ends at {end:.3f} m"
 
 
+@pytest.mark.parametrize("preset", [None, "as_built"])
 @pytest.mark.parametrize("hat", sorted(HATS))
 def test_a_hat_that_stops_answering_with_its_motors_on_is_fought_by_the_other_eight(
-    hat: str,
+    hat: str, preset: str | None
 ) -> None:
     """The HAT NACKs for good but its chip keeps driving (a broken bus wire to a powered HAT):
     its four motors keep their last throttles and nothing on the Pi can stop them. With `ft`
     the other eight surface the robot holding the heading it had when SURFACE began (the pair
     law's yaw authority is not enough for hat1: 106 deg, seed 1; README). Measured with ft, seed 1:
-    0.24-0.38 deg."""
-    summary, log = _hat_lost(hat, "surface", 1, "ft", kind="nack")
+    0.24-0.38 deg; on a robot drawn as built, 1.93-2.61 deg, where the pair law turns 86 deg for
+    hat2 and 145 deg for hat1."""
+    summary, log = _hat_lost(hat, "surface", 1, "ft", kind="nack", preset=preset)
     (firing,) = summary["failsafes"]
     assert (firing["kind"], firing["action"]) == ("motor_hat_lost", "SURFACE"), firing
     _, heading = held_errors(log, HAT_LOST_AT_S)  # held on the way up, let go at the top
