@@ -433,8 +433,9 @@ async def _mission(
     loop.call_at(end_s, lambda: run.current.request_stop("end of scenario"))
     try:
         code = await task
-        # A killed daemon is started again by systemd (Restart=always, RestartSec).
-        while run.current.killed and loop.time() < end_s:
+        # A killed daemon, or one that failed (exit code 1: a crash, a start that failed), is
+        # started again by systemd (Restart=always, RestartSec; RestartPreventExitStatus=2).
+        while (run.current.killed or code == 1) and loop.time() < end_s:
             await asyncio.sleep(min(RESTART_S, end_s - loop.time()))
             if loop.time() >= end_s:
                 break

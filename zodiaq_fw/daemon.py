@@ -16,7 +16,7 @@ import math
 import signal
 from collections.abc import Awaitable, Callable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -37,11 +37,11 @@ from zodiaq_fw.control.motor_selftest import Model, MotorCal, SelftestReport
 from zodiaq_fw.control.pilot import Pilot, PilotOutput, PilotParams
 from zodiaq_fw.control.safety import (
     ENV_MAX_AGE_S,
-    UNDER_WATER_M,
     Action,
     FailsafeKind,
     Firing,
     Snapshot,
+    unclean_restart,
 )
 from zodiaq_fw.drivers.nanomodem import Nanomodem
 from zodiaq_fw.durable import replace_durably
@@ -107,6 +107,7 @@ HAT_PARTS = ("hat0", "hat1", "hat2")
 # Every part whose faults are reported (once each way) and whose health is logged.
 PARTS = ("ms5837", "bno055", "sht31", *HAT_PARTS, "modem", "motors", "telemetry")
 MIB = 1 << 20
+_T = TypeVar("_T")
 # Longest wait for the camera to close its segment at shutdown (after the motors), s.
 CAMERA_CLOSE_S = 5.0
 
@@ -310,7 +311,12 @@ class Daemon:
             self._health[part].lost_after_s = HAT_LOST_S
         self._health["modem"].lost_after_s = MODEM_LOST_S
         self._loop_stalled = False
+        # The dive marker was there at start: a dive was in progress when the last process died.
+        # Such a start runs without the parts that do not answer (the failsafes act on them), and
+        # surfaces unless it finds itself out of the water (_check_unclean_start).
         self._unclean_start = False
+        self._unclean_pending = False  # its surfacing not decided yet
+        self._first_tick_s: float | None = None
         self._dive_marked = False
         self._next_mode_check_s = -math.inf
         self._mag_calibrated = cfg.sensors.imu.heading_source != "fusion"
@@ -360,10 +366,10 @@ class Daemon:
         tasks: list[asyncio.Task[None]] = []
         code = 0
         try:
+            self._unclean_start = self._unclean_pending = (self.state_dir / DIVE_MARKER).exists()
             # Motors first: known stopped before anything else can fail (a previous run may have
             # been killed with them turning); a missing HAT does not keep the others turning.
             await self._start_motors()
-            self._unclean_start = (self.state_dir / DIVE_MARKER).exists()
             self.link = self._build_link()
             await self._start_sensors()
             self._event(
@@ -465,7 +471,11 @@ class Daemon:
             + "; ".join(missing.values()),
             level="error",
         )
-        raise DeviceNotFoundError(next(iter(missing.values())))
+        if not self._unclean_start:
+            raise DeviceNotFoundError(next(iter(missing.values())))
+        # Mid-dive the remaining motors surface the robot; the health task sets the HAT up
+        # again every HAT_RETRY_S and counts it lost from now (motor_hat_lost).
+        self._event("motors", "started without it: a dive was in progress", level="error")
 
     def _build_link(self) -> CommandLink | None:
         """The acoustic command link; refuses to start on an unsafe key or a missing device."""
@@ -474,7 +484,9 @@ class Daemon:
             return None
         link_cfg = self.cfg.link
         key = load_key(link_cfg.key_file)
-        if isinstance(port, str) and "://" not in port and not Path(port).exists():
+        # Mid-dive a missing modem does not stop the start: the driver opens it once it is back.
+        missing = isinstance(port, str) and "://" not in port and not Path(port).exists()
+        if missing and not self._unclean_start:
             raise DeviceNotFoundError(
                 f"Nanomodem: serial device {port} does not exist (link.serial_port)"
             )
@@ -492,12 +504,11 @@ class Daemon:
 
     async def _start_sensors(self) -> None:
         depth_cfg = self.cfg.sensors.depth
-        await self.depth_sensor.start()
         now_unix_s = self.platform.wall_time()
+        measured_pa = await self._start_part("ms5837", self._start_depth)
         if depth_cfg.surface_pressure_pa is not None:
             zero = DepthZero(depth_cfg.surface_pressure_pa, now_unix_s)
         else:
-            measured_pa = await self.depth_sensor.mean_pressure(depth_cfg.zero_samples)
             safety = self.cfg.safety
             choice = choose_zero(
                 measured_pa,
@@ -514,8 +525,29 @@ class Daemon:
         self._load_compass()
         self._load_failed_motors()
         await self._load_motor_cal()
-        await self.imu.start()
-        await self.env.start()
+        await self._start_part("bno055", self.imu.start)
+        await self._start_part("sht31", self.env.start)
+
+    async def _start_depth(self) -> float | None:
+        """Set the MS5837 up; the mean start-up pressure (Pa) when the zero is measured."""
+        depth_cfg = self.cfg.sensors.depth
+        await self.depth_sensor.start()
+        if depth_cfg.surface_pressure_pa is not None:
+            return None
+        return await self.depth_sensor.mean_pressure(depth_cfg.zero_samples)
+
+    async def _start_part(self, part: str, start: Callable[[], Awaitable[_T]]) -> _T | None:
+        """Set a sensor up: what start returns; None if the part failed on an unclean start
+        (else that raises). Its task sets it up again at its first read and every RETRY_S after,
+        and the failsafes count it lost from the first tick."""
+        try:
+            return await start()
+        except HardwareError as err:
+            if not self._unclean_start:
+                raise
+            self._fault(part, f"{err}; started without it: a dive was in progress", "error")
+            self._health[part].failures = RECOVER_AFTER  # the count that sets it up again
+            return None
 
     async def _keep_zero(self, zero: DepthZero) -> None:
         try:
@@ -861,7 +893,7 @@ class Daemon:
     def _snapshot(self, now: float, est: Estimate | None) -> Snapshot:
         """What the safety rules and the pre-arm checks see now."""
         e = self.estimator
-        since = self._ready_s if self._ready_s is not None else now  # nothing is late before
+        since = self._counted_from()
         env = e.env
         hull_age_s = self._hull_age_s(now)
         env_fresh = env is not None and hull_age_s <= ENV_MAX_AGE_S  # one age for all its uses
@@ -893,20 +925,31 @@ class Daemon:
     def _hull_age_s(self, now: float) -> float:
         """Seconds since the last valid hull reading, counted from ready at the earliest: one age
         for the hull_sensor_lost failsafe and the sht31 health column."""
-        since = self._ready_s if self._ready_s is not None else now
         env = self.estimator.env
-        return now - max(env.t_s if env is not None else -math.inf, since)
+        return now - max(env.t_s if env is not None else -math.inf, self._counted_from())
+
+    def _counted_from(self) -> float:
+        """Where the parts' ages start (loop time, s): ready, or the first tick while never
+        ready (a part dead from the start is lost sensor_lost_s after it)."""
+        if self._ready_s is not None:
+            return self._ready_s
+        assert self._first_tick_s is not None, "a snapshot before the first tick"
+        return self._first_tick_s
 
     async def _tick(self, now: float, dt_s: float, late_s: float = 0.0) -> None:
         """One control tick at loop time now, dt_s after the last; late_s after it was due."""
         self.watchdog.feed()
-        self._ticking.set()
+        if self._first_tick_s is None:
+            self._first_tick_s = now
+            self._ticking.set()
         if self.watchdog.take_trip():
             self._loop_stalled = True
         vert_accel = self._last_out.vertical_accel_mps2 if self._last_out else 0.0
         est = self.estimator.step(now, dt_s, vert_accel)
         if est is not None and not self.ready.is_set():
             self._on_ready(now, est)
+        if self._unclean_pending:
+            self._check_unclean_start(now, est)
         self._est = est
         self._notify.watchdog(now)
         snap = self._snapshot(now, est)
@@ -993,13 +1036,17 @@ class Daemon:
             "ready",
             f"estimates ready: depth {est.depth_m:.3f} m, heading {est.heading_deg:.1f} deg",
         )
-        if self._unclean_start and est.depth_m > UNDER_WATER_M:
-            self.helm.fire(
-                FailsafeKind.UNCLEAN_RESTART,
-                Action.SURFACE,
-                f"restarted at {est.depth_m:.2f} m after an unclean exit (dive marker present)",
-                now,
-            )
+
+    def _check_unclean_start(self, now: float, est: Estimate | None) -> None:
+        assert self._first_tick_s is not None
+        depth_m = est.depth_m if est is not None else None
+        waited_s = now - self._first_tick_s
+        cause = unclean_restart(depth_m, waited_s, self.cfg.safety.sensor_lost_s)
+        if cause is None:
+            return
+        self._unclean_pending = False
+        if cause:
+            self.helm.fire(FailsafeKind.UNCLEAN_RESTART, Action.SURFACE, cause, now)
 
     def _failsafe(self, now: float, firing: Firing) -> None:
         kind, action = firing.kind.label, firing.action.name

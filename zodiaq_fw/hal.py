@@ -316,7 +316,10 @@ class ImuSensor:
         return await self._platform.worker.call(self.driver.mode_ok)
 
     async def reconfigure(self) -> None:
-        assert self.driver is not None, "start() first"
+        """Set the chip up again (start() for one that did not answer at start-up)."""
+        if self.driver is None:
+            await self.start()
+            return
         await self._platform.worker.call(self.driver.reconfigure)
 
     async def mag_calibrated(self) -> bool:

@@ -15,7 +15,7 @@ STALE_S = 7 * HOUR_S  # zero_max_age_s (6 h) + endurance_hard_s (1 h)
 WATER_PA_PER_M = 997.0 * 9.80665
 
 
-def choose(measured_pa: float, saved: DepthZero | None):  # type: ignore[no-untyped-def]
+def choose(measured_pa: float | None, saved: DepthZero | None):  # type: ignore[no-untyped-def]
     return choose_zero(measured_pa, saved, NOW_S, STALE_S, WATER_PA_PER_M)
 
 
@@ -63,6 +63,28 @@ def test_a_stale_zero_is_kept_when_the_reading_is_deep_water() -> None:
 def test_a_zero_of_unknown_age_is_stale() -> None:
     choice = choose(101_325.0 + 1175.0, DepthZero(101_325.0, None))
     assert choice.keep and "unknown" in choice.note
+
+
+@pytest.mark.parametrize(
+    ("age_s", "doubtful"), [(HOUR_S, False), (24 * HOUR_S, True), (None, True)]
+)
+def test_with_no_reading_the_saved_zero_is_kept_doubtful_once_stale(
+    age_s: float | None, doubtful: bool
+) -> None:
+    """A start mid-dive with the MS5837 dead: nothing to compare the saved zero with."""
+    saved = DepthZero(100_800.0, None if age_s is None else NOW_S - age_s)
+    choice = choose(None, saved)
+    assert (choice.zero, choice.keep, choice.doubtful) == (saved, False, doubtful), choice
+    assert "no start-up reading" in choice.note
+
+
+def test_with_no_reading_and_no_saved_zero_the_standard_atmosphere_is_assumed() -> None:
+    choice = choose(None, None)
+    assert (choice.zero.pressure_pa, choice.keep, choice.doubtful) == (
+        STANDARD_ATMOSPHERE_PA,
+        False,
+        True,
+    )
 
 
 @pytest.mark.parametrize("content", ["", "abc", "nan", "1e999", "-5", "101325 abc"])

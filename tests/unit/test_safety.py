@@ -15,6 +15,7 @@ from zodiaq_fw.control.safety import (
     Safety,
     Snapshot,
     prearm,
+    unclean_restart,
 )
 from zodiaq_fw.link.commands import NakReason
 
@@ -268,3 +269,23 @@ def test_a_lost_hull_sensor_clears_in_idle_at_the_surface() -> None:
     cleared, kept = safety.clear(up)
     assert cleared == [FailsafeKind.HULL_SENSOR_LOST] and kept == []
     assert prearm(up, CFG) is NakReason.PREARM_HULL
+
+
+@pytest.mark.parametrize(
+    ("depth_m", "waited_s", "want"),
+    [
+        (1.8, 0.1, "restarted at 1.80 m"),  # an estimate under water: surface
+        (0.2, 0.1, ""),  # out of the water: nothing to do
+        (None, 0.5, None),  # no estimate yet: wait
+        (None, 1.0, "the depth is unknown"),  # none after the wait: surface, blind if need be
+        (0.2, 5.0, ""),  # an estimate decides, however late
+    ],
+)
+def test_an_unclean_restart_surfaces_under_water_or_with_no_estimate_in_time(
+    depth_m: float | None, waited_s: float, want: str | None
+) -> None:
+    cause = unclean_restart(depth_m, waited_s, wait_s=1.0)
+    if want is None or want == "":
+        assert cause == want
+    else:
+        assert cause is not None and want in cause, cause

@@ -41,7 +41,7 @@ class ZeroChoice:
 
 
 def choose_zero(
-    measured_pa: float,
+    measured_pa: float | None,
     saved: DepthZero | None,
     now_unix_s: float,
     stale_after_s: float,
@@ -49,9 +49,12 @@ def choose_zero(
 ) -> ZeroChoice:
     """The zero given the start-up reading (Pa), the saved zero and the time now (Unix s).
 
-    stale_after_s: a saved zero older than this cannot belong to the current dive (the pre-arm
-    zero age limit plus the endurance hard limit). water_pa_per_m: rho g of the water.
+    measured_pa None: no reading (the MS5837 did not answer at a start mid-dive). stale_after_s:
+    a saved zero older than this cannot belong to the current dive (the pre-arm zero age limit
+    plus the endurance hard limit). water_pa_per_m: rho g of the water.
     """
+    if measured_pa is None:
+        return _unmeasured(saved, now_unix_s, stale_after_s)
     fresh = DepthZero(measured_pa, now_unix_s)
     if saved is not None and measured_pa - saved.pressure_pa > UNDERWATER_MARGIN_PA:
         age_s = saved.age_s(now_unix_s)
@@ -90,6 +93,27 @@ def choose_zero(
             ),
         )
     return ZeroChoice(fresh, keep=True, note=f"depth zeroed at {measured_pa:.0f} Pa")
+
+
+def _unmeasured(saved: DepthZero | None, now_unix_s: float, stale_after_s: float) -> ZeroChoice:
+    """With no start-up reading: the saved zero (doubtful if stale), else the standard
+    atmosphere (most weather is within 3 kPa of it: 0.3 m of water); nothing is kept."""
+    if saved is None:
+        return ZeroChoice(
+            DepthZero(STANDARD_ATMOSPHERE_PA, None),
+            keep=False,
+            doubtful=True,
+            note=f"no start-up reading and no zero saved: assuming {STANDARD_ATMOSPHERE_PA:.0f} Pa",
+        )
+    age_s = saved.age_s(now_unix_s)
+    stale = age_s > stale_after_s
+    return ZeroChoice(
+        saved,
+        keep=False,
+        doubtful=stale,
+        note=f"no start-up reading: kept the saved zero {saved.pressure_pa:.0f} Pa"
+        + (f" (stale: age {_hours(age_s)})" if stale else ""),
+    )
 
 
 def _hours(age_s: float) -> str:

@@ -24,7 +24,9 @@ remember (the humidity baseline and slope window, how long the hull has been hot
 |                     | depth and heading, reported only (its motors are left out)    |            |
 | loop_stall          | no control tick for loop_stall_s (1): the watchdog thread     | SURFACE    |
 |                     | stopped the motors; once the loop runs again it surfaces      |            |
-| unclean_restart     | restarted under water (> 0.3 m) after an unclean exit         | SURFACE    |
+| unclean_restart     | restarted under water (> 0.3 m) after an unclean exit, or     | SURFACE    |
+|                     | with no estimate sensor_lost_s (1) after such a start (a part |            |
+|                     | dead: the depth is unknown, the robot may be deep)            |            |
 | hull_sensor_lost    | no valid hull reading for ENV_MAX_AGE_S (10) while out of     | SURFACE    |
 |                     | IDLE or under water (> 0.3 m): leak and over_temperature are  |            |
 |                     | blind without it (a frozen SHT31 counts: its readings are     |            |
@@ -317,6 +319,26 @@ class Safety:
         if hot_s < c.over_temp_s:
             return ""
         return f"hull {temp:.1f} C >= {c.max_hull_temp_c:.1f} C for {hot_s:.0f} s"
+
+
+def unclean_restart(depth_m: float | None, waited_s: float, wait_s: float) -> str | None:
+    """A start after an unclean exit (the dive marker present): why it surfaces, "" if it need
+    not, None while it cannot tell yet.
+
+    depth_m: the estimate, None until there is one; waited_s: since the first control tick. With
+    no estimate after wait_s (a part dead, or set up again and again) the depth is unknown, and
+    the robot was diving when the last process died: it surfaces, blind if need be.
+    """
+    if depth_m is not None:
+        if depth_m <= UNDER_WATER_M:
+            return ""
+        return f"restarted at {depth_m:.2f} m after an unclean exit (dive marker present)"
+    if waited_s < wait_s:
+        return None
+    return (
+        f"restarted after an unclean exit (dive marker present), no depth and heading "
+        f"{waited_s:.1f} s later: the depth is unknown"
+    )
 
 
 def _age(age_s: float) -> str:
