@@ -981,6 +981,9 @@ class Daemon:
             self._fault("motors", str(err), level="error")
         else:
             self._recovered("motors", "motors answer again")
+        if self.helm.mission is not None:  # a self-test's pulse must be driven to be judged
+            driven = self.motors.last_throttles
+            self.helm.undriven(now, [m for m, t in enumerate(driven, start=1) if t != t])
         self._log_tick(now, est, sp, out, late_s)
 
     def _watch_motors(

@@ -246,3 +246,35 @@ def test_the_imu_lost_during_a_pulse_ends_it_and_the_depth_is_held(tmp_path: Pat
     assert "DIRECT" not in np.asarray(log["mode"])[after], "want the pulse ended by the failsafe"
     depth_err = np.abs(log["true_depth_m"] - 1.0).max()
     assert depth_err < 0.05, f"want the depth held within 5 cm, got {depth_err:.3f} m off"
+
+
+# The shipped self-test with HAT 0x60 browning out (0.9 s, under the 1 s that makes it lost) three
+# times in each of M1's pulses: a 0.7 pulse's inrush on a weak supply may do that. Once M1 read as
+# dead (and was declared failed), once as weak at 0.65.
+BROWN_OUTS = """\
+name: selftest-hat-brown-outs
+duration_s: 600
+seed: 1
+start: {depth_m: 1.0, heading_deg: 0}
+commands:
+  - {at_s: 0, cmd: hold}
+  - {at_s: 5, cmd: calibrate, what: motors, settle_s: 590}
+events:
+""" + "".join(
+    f"  - {{at_s: {t}, fault: {{device: hat0, kind: reset, duration_s: 0.9}}}}\n"
+    for t in (14.5, 15.6, 16.7, 30.4, 31.5, 32.6)
+)
+
+
+def test_hat_brown_outs_in_a_pulse_fly_it_again_and_condemn_no_motor(tmp_path: Path) -> None:
+    path = tmp_path / "selftest-hat-brown-outs.yaml"
+    path.write_text(BROWN_OUTS)
+    s = run_scenario(load_scenario(str(path)), seed=1, log_dir=tmp_path)
+    run_dir = Path(s["log"]).parent
+    again = [e["msg"] for e in events(run_dir, "helm") if "flown again" in e["msg"]]
+    assert again and all(" M1 " in m for m in again), again
+    assert verdicts(s) == {}, report(s)
+    gains = [m["gain"] for m in report(s)["motors"]]
+    assert min(gains) >= 0.9 and max(gains) <= 1.1, gains
+    kept = run_dir / "state" / "failed_motors"
+    assert not kept.exists() or kept.read_text().split() == [], kept.read_text()

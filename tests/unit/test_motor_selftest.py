@@ -18,7 +18,9 @@ from zodiaq_fw.control.helm import MISSION_MODE_CODE, Helm
 from zodiaq_fw.control.missions import (
     SELFTEST_PULSE_S,
     SELFTEST_QUIET_S,
+    SELFTEST_RETRIES,
     SELFTEST_THROTTLE,
+    SELFTEST_UNDRIVEN_AFTER_S,
     MotorSelfTest,
 )
 from zodiaq_fw.control.modes import Mode
@@ -241,6 +243,64 @@ def test_the_mission_pulses_each_motor_alone_each_way_between_holds() -> None:
     # A robot that never moves: no response, so the test is refused with the reason.
     assert isinstance(mission.result, str) and mission.result.startswith("too noisy")
     assert all(len(p.samples) >= (1.0 + SELFTEST_PULSE_S) / TICK_S - 2 for p in mission.pulses)
+
+
+def test_a_motor_not_driven_throughout_a_pulse_is_uncertain_and_sets_no_scale() -> None:
+    # Its HAT browned out in both of M1's pulses: no response, which alone would read as dead.
+    ps = pulses({1: 0.0})
+    for p in ps[:2]:
+        p.driven = False
+    report = analyse(ps, MODEL)
+    assert verdicts(report) == {1: "uncertain"}
+    assert isinstance(report, SelftestReport)
+    assert "not driven" in report.motors[0].why
+    assert report.model_ratio == pytest.approx(1.0, abs=0.05)
+
+
+def _fly(mission: MotorSelfTest, undriven_in: set[int]) -> list[int]:
+    """Fly the mission on a still robot; the pulses numbered in undriven_in (0, 1, ...: in the
+    order flown) see their motor not driven for one tick in their middle. The motors pulsed."""
+    t, mid_s, flown, pulsing = 0.0, 0.0, [], False
+    while not mission.done and t < 2000.0:
+        for c in mission.step(t, still(), 2.5):
+            if isinstance(c, MotorsCommand) and any(c.throttles):
+                (on,) = [i for i, v in enumerate(c.throttles) if v != 0.0]
+                flown.append(on + 1)
+                pulsing, mid_s = True, t + SELFTEST_PULSE_S / 2
+        if pulsing and t >= mid_s:
+            pulsing = False
+            if len(flown) - 1 in undriven_in:
+                mission.undriven(t, [flown[-1]])
+        mission.undriven(t, [])  # every tick: the driven ones
+        t += TICK_S
+    return flown
+
+
+def test_a_pulse_not_driven_throughout_is_flown_again_a_few_times_at_most() -> None:
+    mission = MotorSelfTest(model=MODEL)
+    flown = _fly(mission, undriven_in={0, 3})
+    # M1's first pulse and M2's first (the 4th flown) again: each motor twice each way in all.
+    assert flown[:6] == [1, 1, 1, 2, 2, 2] and len(flown) == 26, flown
+    assert mission.retries == 2 and all(p.driven for p in mission.pulses)
+    stubborn = MotorSelfTest(model=MODEL)
+    flown = _fly(stubborn, undriven_in=set(range(SELFTEST_RETRIES + 1)))
+    assert flown[: SELFTEST_RETRIES + 2] == [1] * (SELFTEST_RETRIES + 2)
+    assert stubborn.retries == SELFTEST_RETRIES and not stubborn.pulses[0].driven
+
+
+def test_a_brown_out_found_just_after_a_pulse_counts_for_it() -> None:
+    """The HAT check runs once a second: a brown-out in a pulse's last second is found after it."""
+    mission = MotorSelfTest(model=MODEL)
+    t = 0.0
+    while not mission.pulses or mission._pulse is not None:
+        mission.step(t, still(), 2.5)
+        t += TICK_S
+    mission.undriven(t + SELFTEST_UNDRIVEN_AFTER_S + TICK_S, [1])  # too late: another fault
+    assert mission.pulses[0].driven
+    mission.undriven(t, [2])  # another motor
+    assert mission.pulses[0].driven
+    mission.undriven(t + SELFTEST_UNDRIVEN_AFTER_S / 2, [1])
+    assert not mission.pulses[0].driven
 
 
 def test_the_mission_ends_when_the_depth_is_lost() -> None:

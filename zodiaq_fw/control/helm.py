@@ -221,6 +221,9 @@ class Helm:
                     self._mission_camera(cmd.action)
                 else:
                     self._motion(cmd, now_s, est)
+            if isinstance(self.mission, MotorSelfTest):
+                self.notes += self.mission.notes
+                self.mission.notes.clear()
             if self.mission.done:
                 if isinstance(self.mission, CompassCalibration):
                     self._compass_result = self.mission.result
@@ -272,6 +275,11 @@ class Helm:
         """A compass calibration finished since the last call: the fit, or why there is none."""
         result, self._compass_result = self._compass_result, None
         return result
+
+    def undriven(self, now_s: float, motors: list[int]) -> None:
+        """The motors (1..12) not driven this tick: a self-test does not judge a pulse of one."""
+        if isinstance(self.mission, MotorSelfTest):
+            self.mission.undriven(now_s, motors)
 
     def take_selftest(self) -> SelftestReport | str | None:
         """A motor self-test finished since the last call: the report, or why there is none."""

@@ -8,6 +8,7 @@ careful end state for a robot under water; an operator command or MISSION_ABORT 
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -78,6 +79,13 @@ STILL_HEADING_DEG = 2.0  # and back within 2 deg of the heading held at the star
 # using spin down (their lag is 0.3 s), so the pulse starts from rest and the last second of
 # this is the pulse's baseline.
 SELFTEST_QUIET_S = 1.5
+# A pulse whose motor was not driven throughout (its HAT browned out: a 0.7 pulse's inrush on a
+# weak supply may do it) is flown again, this many times in one test; one still undriven after
+# that leaves its motor uncertain (motor_selftest.analyse), never dead or weak.
+SELFTEST_RETRIES = 4
+# A brown-out in a pulse's last second is found by the daemon's HAT check up to this much after
+# the pulse ended (its once-a-second check, daemon.HEALTH_CHECK_S): it counts for the pulse.
+SELFTEST_UNDRIVEN_AFTER_S = 1.0
 
 
 @dataclass
@@ -221,6 +229,17 @@ class MotorSelfTest(Mission):
     _moved_s: float = 0.0  # the last tick the robot was not still
     _quiet_since_s: float | None = None  # all motors off before a pulse since then
     _recent: deque[tuple[float, Sample]] = field(default_factory=deque)
+    retries: int = 0  # pulses flown again (not driven throughout)
+    notes: list[str] = field(default_factory=list)  # for the event log, taken by the helm
+    _ended_s: float = -math.inf  # when the last pulse ended
+
+    def undriven(self, now_s: float, motors: Sequence[int]) -> None:
+        """The motors (1..12) not driven in this tick (the daemon's, after its write)."""
+        last = self.pulses[-1] if self.pulses else None
+        if last is None or last.motor not in motors:
+            return
+        if self._pulse is last or now_s - self._ended_s <= SELFTEST_UNDRIVEN_AFTER_S:
+            last.driven = False
 
     def step(self, now_s: float, est: Estimate, max_depth_m: float) -> list[Command]:
         if self.started_s is None:
@@ -237,7 +256,7 @@ class MotorSelfTest(Mission):
             if t_s < self._pulse.duration_s:
                 self._pulse.samples.append(dataclasses.replace(sample, t_s=t_s))
                 return []
-            self._pulse = None
+            self._pulse, self._ended_s = None, now_s
             self._settle(now_s)
             return self._hold()
         self._recent.append((now_s, sample))
@@ -248,6 +267,13 @@ class MotorSelfTest(Mission):
                 self._moved_s = now_s
             if now_s - self._moved_s < BASE_WINDOW_S and now_s < self._latest_s:
                 return []
+            if self.pulses and not self.pulses[-1].driven and self.retries < SELFTEST_RETRIES:
+                again = self.pulses.pop()  # the next pulse is this one again
+                self.retries += 1
+                self.notes.append(
+                    f"self-test: M{again.motor} {again.throttle:+.2f} flown again, its motor "
+                    "not driven throughout (its HAT failed)"
+                )
             if len(self.pulses) == 2 * N_MOTORS:
                 assert self.model is not None
                 return self._end(analyse(self.pulses, self.model))

@@ -19,8 +19,9 @@ rates); the vertical one, spread by the quadratic drag the pulse's horizontal pu
 and the depth loop's integral lost during it (in the simulated pool 0.3..1.6 of the median on
 healthy motors), only confirms a motor that does not turn: one with no yaw response but a
 vertical one is "uncertain", as is one whose two directions disagree (a disturbance during its
-pulses); an uncertain motor changes nothing. The whole test is refused
-when the motors' response does not stand out of the sensors' noise.
+pulses), as is one with a pulse it was not driven throughout (its HAT failed: the mission
+flies such a pulse again, a few times); an uncertain motor changes nothing. The whole test is
+refused when the motors' response does not stand out of the sensors' noise.
 
 The same pulses measure each motor's magnetic interference: the field its current adds at the
 magnetometer, a body-frame vector per unit of throttle. Before a pulse every motor is off and
@@ -80,6 +81,9 @@ class Pulse:
     throttle: float  # signed, as commanded (before the wiring polarity)
     duration_s: float
     samples: list[Sample] = field(default_factory=list)
+    # False: for some of it the motor was not driven (its HAT did not answer, or browned out and
+    # was not yet set up again): its response says nothing about the motor.
+    driven: bool = True
 
 
 @dataclass(frozen=True)
@@ -194,6 +198,7 @@ def analyse(pulses: Sequence[Pulse], model: Model) -> SelftestReport | str:
     heave_ratio: dict[int, list[float]] = {}
     turning: dict[int, float] = {}  # motor -> the fastest yaw rate one of its pulses began at
     errors: list[float] = []
+    undriven = {p.motor for p in pulses if not p.driven}
     for motor, ps in sorted(by_motor.items()):
         if sorted(math.copysign(1.0, p.throttle) for p in ps) != [-1.0, 1.0]:
             return f"M{motor}: want one pulse each way, got {[p.throttle for p in ps]}"
@@ -210,7 +215,10 @@ def analyse(pulses: Sequence[Pulse], model: Model) -> SelftestReport | str:
             yaw_ratio.setdefault(motor, []).append(yaw / pred_yaw)
             heave_ratio.setdefault(motor, []).append(heave / pred_heave)
             errors.append(abs(se / pred_yaw))
-    magnitude = {m: abs(_mean(r)) for m, r in yaw_ratio.items()}
+    # The motors all of whose pulses were driven set the scale (an undriven one reads as dead).
+    magnitude = {m: abs(_mean(r)) for m, r in yaw_ratio.items() if m not in undriven}
+    if not magnitude:
+        return "no motor was driven throughout its pulses (the HATs failed)"
     scale = statistics.median(magnitude.values())
     noise = statistics.median(errors)
     snr = scale / noise if noise > 0.0 else (math.inf if scale > 0.0 else 0.0)
@@ -219,7 +227,7 @@ def analyse(pulses: Sequence[Pulse], model: Model) -> SelftestReport | str:
             f"too noisy: the median motor's response is {snr:.1f} standard errors, "
             f"want {MIN_SNR:g} (the robot disturbed, or the motors not turning)"
         )
-    heave_scale = statistics.median(abs(_mean(r)) for r in heave_ratio.values())
+    heave_scale = statistics.median(abs(_mean(heave_ratio[m])) for m in magnitude)
     if heave_scale <= 0.0:
         return "no vertical response from any motor"
     reports = tuple(
@@ -228,6 +236,7 @@ def analyse(pulses: Sequence[Pulse], model: Model) -> SelftestReport | str:
             [r / scale for r in yaw_ratio[m]],
             _mean(heave_ratio[m]) / heave_scale,
             turning.get(m),
+            undriven=m in undriven,
         )
         for m in range(1, N_MOTORS + 1)
     )
@@ -297,7 +306,11 @@ def _stray_field(
 
 
 def _verdict(
-    motor: int, directions: list[float], heave: float, turning_radps: float | None = None
+    motor: int,
+    directions: list[float],
+    heave: float,
+    turning_radps: float | None = None,
+    undriven: bool = False,
 ) -> MotorReport:
     forward, backward = directions
     gain = abs(forward + backward) / 2.0
@@ -305,6 +318,8 @@ def _verdict(
     def report(verdict: str, why: str = "") -> MotorReport:
         return MotorReport(motor, verdict, gain, heave, (forward, backward), why)
 
+    if undriven:
+        return report("uncertain", "not driven throughout its pulses (its HAT failed)")
     if turning_radps is not None:
         return report(
             "uncertain", f"the robot was turning before its pulse ({turning_radps:.3f} rad/s)"
