@@ -39,8 +39,14 @@ class Allocation:
     def wrench(self) -> tuple[float, float, float, float]:
         """Achieved [tau_z, Fx, Fy, Fz] (N m, N; body frame, about the CM) per the model: CK2 Omega,
         on plain floats (numpy's per-call cost exceeds a 4x6 product)."""
-        omega = self.pair_inputs_radps
-        tz, fx, fy, fz = [sum([c * o for c, o in zip(row, omega)]) for row in self.model.ck2_rows]
+        o0, o1, o2, o3, o4, o5 = self.pair_inputs_radps
+        # Each row's sum written out rather than sum() over a zip (four calls of each a tick):
+        # the same additions in the same order, from sum()'s start of 0 (which also makes a row
+        # of -0.0 products 0.0).
+        tz, fx, fy, fz = [
+            0.0 + c0 * o0 + c1 * o1 + c2 * o2 + c3 * o3 + c4 * o4 + c5 * o5
+            for c0, c1, c2, c3, c4, c5 in self.model.ck2_rows
+        ]
         return tz, fx, fy, fz
 
 
@@ -97,9 +103,10 @@ def pair_speeds(
     reaction torque, so the allocation stays linear in Omega.
     """
     speeds = [0.0] * N_MOTORS
+    quadratic = curve == "quadratic"
     for k, value in enumerate(map(float, pair_inputs_radps)):
         magnitude = abs(value)
-        if curve == "quadratic":
+        if quadratic:
             magnitude = math.sqrt(magnitude * cap_radps)
         motor = 2 * k if value >= 0.0 else 2 * k + 1
         speeds[motor] = _SPIN_SIGNS[k] * magnitude

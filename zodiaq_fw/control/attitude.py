@@ -75,17 +75,36 @@ def rotation_body_to_world(roll_rad: float, pitch_rad: float, yaw_rad: float) ->
     )
 
 
-def world_to_body(
-    roll_rad: float, pitch_rad: float, yaw_rad: float, v_world: Sequence[float]
-) -> tuple[float, float, float]:
-    """R_bw^T v: a world-frame vector in the body frame, on plain floats (the pilot's tick)."""
+Rotation = tuple[tuple[float, float, float], ...]
+"""A 3 x 3 rotation as three rows of plain floats."""
+
+
+def world_to_body_rows(roll_rad: float, pitch_rad: float, yaw_rad: float) -> Rotation:
+    """R_bw^T as rows (row i: column i of rotation_body_to_world's matrix), on plain floats: the
+    pilot's tick turns two world vectors into the body with one set of sines and cosines."""
     cr, sr = math.cos(roll_rad), math.sin(roll_rad)
     cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
     cy, sy = math.cos(yaw_rad), math.sin(yaw_rad)
-    x, y, z = v_world
-    # Column i of R_bw (rotation_body_to_world's entries) dotted with v.
     return (
-        cy * cp * x + sy * cp * y - sp * z,
-        (cy * sp * sr - sy * cr) * x + (sy * sp * sr + cy * cr) * y + cp * sr * z,
-        (cy * sp * cr + sy * sr) * x + (sy * sp * cr - cy * sr) * y + cp * cr * z,
+        (cy * cp, sy * cp, -sp),
+        (cy * sp * sr - sy * cr, sy * sp * sr + cy * cr, cp * sr),
+        (cy * sp * cr + sy * sr, sy * sp * cr - cy * sr, cp * cr),
     )
+
+
+def rotate(rows: Rotation, v: Sequence[float]) -> tuple[float, float, float]:
+    """rows @ v on plain floats (numpy's per-call cost exceeds a 3 x 3 product)."""
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rows
+    x, y, z = v
+    return (
+        r00 * x + r01 * y + r02 * z,
+        r10 * x + r11 * y + r12 * z,
+        r20 * x + r21 * y + r22 * z,
+    )
+
+
+def world_to_body(
+    roll_rad: float, pitch_rad: float, yaw_rad: float, v_world: Sequence[float]
+) -> tuple[float, float, float]:
+    """R_bw^T v: a world-frame vector in the body frame, on plain floats."""
+    return rotate(world_to_body_rows(roll_rad, pitch_rad, yaw_rad), v_world)

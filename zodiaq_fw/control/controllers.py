@@ -63,23 +63,27 @@ class CascadeAxis:
     gains: CascadeGains
     integral: float = field(default=0.0)
 
+    def _rate_terms(self, error: float) -> tuple[float, float]:
+        """The two bounds on the rate setpoint's magnitude besides rate_max: the proportional
+        one, kp |e|, and the braking one, sqrt(2 accel_max |e|)."""
+        g = self.gains
+        error_abs = abs(error)
+        return g.kp_per_s * error_abs, math.sqrt(2.0 * g.accel_max * error_abs)
+
     def rate_setpoint(self, error: float) -> float:
         """Rate setpoint (units/s) for a position error, braking-limited and capped."""
-        g = self.gains
-        magnitude = min(
-            g.rate_max, g.kp_per_s * abs(error), math.sqrt(2.0 * g.accel_max * abs(error))
-        )
-        return math.copysign(magnitude, error)
+        proportional, braking = self._rate_terms(error)
+        return math.copysign(min(self.gains.rate_max, proportional, braking), error)
 
     def update(self, error: float, rate: float, dt_s: float, granted: bool) -> float:
         """Output for this tick. granted: the previous output was fully allocated."""
         g = self.gains
-        rate_sp = self.rate_setpoint(error)
+        # The bounds once for both uses (each tick, each axis), as rate_setpoint takes them.
+        proportional, braking = self._rate_terms(error)
+        rate_sp = math.copysign(min(g.rate_max, proportional, braking), error)
         # Linear region: the proportional term, not a limit, sets the rate (no integration while
         # the setpoint is capped or braking-limited, i.e. mid-step).
-        linear_region = g.kp_per_s * abs(error) <= min(
-            g.rate_max, math.sqrt(2.0 * g.accel_max * abs(error))
-        )
+        linear_region = proportional <= min(g.rate_max, braking)
         if granted and linear_region and dt_s > 0.0:
             stiffness = g.inertia * g.kv_per_s * g.kp_per_s
             self.integral += g.ki_per_s * stiffness * error * dt_s

@@ -30,7 +30,13 @@ from zodiaq_fw.control.allocation_ft import (
     present_limits,
     start_spins,
 )
-from zodiaq_fw.control.attitude import heading_to_yaw_deg, world_to_body, wrap_deg
+from zodiaq_fw.control.attitude import (
+    heading_to_yaw_deg,
+    rotate,
+    world_to_body,
+    world_to_body_rows,
+    wrap_deg,
+)
 from zodiaq_fw.control.controllers import CascadeAxis, CascadeGains, authority_limits
 from zodiaq_fw.control.estimation import Estimate
 from zodiaq_fw.control.modes import Mode, Setpoints
@@ -250,11 +256,11 @@ class Pilot:
         cm, sm = math.cos(mission_yaw), math.sin(mission_yaw)
         ax, ay = (sp.accel_x_mps2, sp.accel_y_mps2) if heading_hold else (0.0, 0.0)
         planar_w = (p.mass_kg * (cm * ax - sm * ay), p.mass_kg * (sm * ax + cm * ay), 0.0)
-        roll, pitch = est.roll_rad, est.pitch_rad
+        to_body = world_to_body_rows(est.roll_rad, est.pitch_rad, yaw_rad)
         layers = [
-            (0.0, *world_to_body(roll, pitch, yaw_rad, (0.0, 0.0, -depth_force_n))),
+            (0.0, *rotate(to_body, (0.0, 0.0, -depth_force_n))),
             (yaw_torque_nm, 0.0, 0.0, 0.0),
-            (0.0, *world_to_body(roll, pitch, yaw_rad, planar_w)),
+            (0.0, *rotate(to_body, planar_w)),
         ]
         throttles, scales, wrench = self._allocate(layers)
         d_scale, h_scale, pl_scale = scales
