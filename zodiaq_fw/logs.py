@@ -122,7 +122,12 @@ Sync = Callable[[int], None]
 # O_APPEND: after a failed write is cut back (ftruncate), the next write lands at the new end.
 _OPEN_FLAGS = os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_APPEND | os.O_CLOEXEC
 _RUN_DIR_NAME = re.compile(r"(\d{8}-\d{6})(?:-(\d+))?")  # as run_log_dir names them
-_QUOTED_CHARS = re.compile(r'["\r\n]').search  # with the delimiter, what csv.writer quotes
+
+
+def _needs_quotes(text: str) -> bool:
+    """Whether text holds a character that csv.writer quotes, the delimiter aside: three
+    substring tests (each a memchr) cost a row a fifth of what a regex search does."""
+    return '"' in text or "\r" in text or "\n" in text
 
 
 # A telemetry row's cell types and their %-format specs ("": an empty cell; unlisted types go
@@ -444,7 +449,7 @@ class TelemetryLog(_Log):
         if template is not _NO_TEMPLATE:
             text = template % tuple(values)
             # As in _fast_line: NaN, or a string cell csv.writer would quote: cell by cell.
-            if "nan" not in text and text.count(",") == len(values) - 1 and not _QUOTED_CHARS(text):
+            if "nan" not in text and text.count(",") == len(values) - 1 and not _needs_quotes(text):
                 line = f"{text}\n".encode()
         row = TelemetryRow(self._index, values)
         if line is None:
@@ -486,7 +491,7 @@ class TelemetryLog(_Log):
         text = template % row
         # "nan": a NaN cell (empty in the CSV); the comma count and quote check: a string cell
         # csv.writer would quote. Both rare: then the cell by cell path.
-        if "nan" in text or text.count(",") != len(self._columns) - 1 or _QUOTED_CHARS(text):
+        if "nan" in text or text.count(",") != len(self._columns) - 1 or _needs_quotes(text):
             return None
         return f"{text}\n".encode()
 
