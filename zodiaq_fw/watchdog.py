@@ -45,9 +45,11 @@ class LoopWatchdog:
 
     def take_trip(self) -> bool:
         """True once after the thread stopped the motors."""
-        tripped = self._tripped.is_set()
+        # Every tick: Event.clear() takes the event's lock, so only once the thread set it.
+        if not self._tripped.is_set():
+            return False
         self._tripped.clear()
-        return tripped
+        return True
 
     def close(self) -> None:
         self._closed.set()

@@ -40,6 +40,6 @@ class PartHealth:
 
     def code(self, now_s: float, lost: bool = False) -> int:
         """OK, DEGRADED (failing) or LOST (lost, or lost_after_s of failing)."""
-        if lost or self.lost(now_s):
-            return LOST
-        return DEGRADED if self.failing_since_s is not None else OK
+        if self.failing_since_s is None:  # the usual case, for every part every tick
+            return LOST if lost else OK
+        return LOST if lost or self.lost(now_s) else DEGRADED

@@ -143,7 +143,9 @@ class Safety:
     @property
     def action(self) -> Action:
         """The strongest latched action."""
-        return max((f.action for f in self.latched.values()), default=Action.NONE)
+        if not self.latched:  # the usual case, asked several times a tick: no generator then
+            return Action.NONE
+        return max(f.action for f in self.latched.values())
 
     @property
     def mask(self) -> int:
