@@ -786,7 +786,7 @@ class Daemon:
                 problem = str(err)
             if problem:
                 self._fault(part, problem)
-            else:
+            elif health.failing_since_s is not None:  # only the end of a run is reported
                 set_up = " (set up again)" if was_setting_up else ""
                 self._recovered(part, f"{part} answers again{set_up}")
             # A failing part is tried again soon, not a whole (SHT31: 2 s) period later.

@@ -467,7 +467,10 @@ class MotorBank:
     def _write_registers(self, index: int, drive: float) -> None:
         """The direct writer (bus held): only the input register bytes that differ from the chip."""
         new = input_registers(drive)
-        old, self._registers[index] = self._registers[index], None  # unknown until written
+        old = self._registers[index]
+        if old == new:  # a throttle that moved by less than one PWM step: nothing to write
+            return
+        self._registers[index] = None  # unknown until written
         address, base = self._targets[index]
         for start, end in changed_runs(old, new):
             self._i2c.writeto(address, bytes([base + start]) + new[start:end])
