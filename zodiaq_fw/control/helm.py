@@ -205,7 +205,7 @@ class Helm:
         heading_ok = est is not None and est.heading_ok
         if action is Action.MOTORS_OFF:
             self.modes.idle()
-        elif any(f.action is Action.SURFACE for f in self.firings):
+        elif self.firings and any(f.action is Action.SURFACE for f in self.firings):
             # On firing only: the operator may still STOP the motors afterwards.
             self.modes.surface(est.heading_deg if est is not None and heading_ok else math.nan)
         if self.modes.mode is Mode.DIRECT and not self._allowed(MotorsCommand):

@@ -27,6 +27,8 @@ _REG_OPR_MODE = 0x3D
 _REG_DATA_START = 0x08  # ACC_DATA_X_LSB; mag 0x0E, gyro 0x14, euler heading 0x1A follow
 _DATA_LEN = 18  # 0x08..0x19: accel, mag, gyro
 _FUSION_DATA_LEN = 20  # and EUL_HEADING 0x1A..0x1B
+# Each block length's little-endian int16 words, made once rather than a format string a read.
+_UNPACK_WORDS = {n: struct.Struct(f"<{n // 2}h").unpack for n in (_DATA_LEN, _FUSION_DATA_LEN)}
 _ACCEL_LSB_PER_MPS2 = 100.0
 _MAG_LSB_PER_UT = 16.0
 _GYRO_LSB_PER_DPS = 16.0
@@ -57,11 +59,12 @@ class ImuReading:
 
 def decode_data_block(block: bytes) -> ImuReading:
     """Decode the 18 bytes read from 0x08 (or 20 with the fusion heading) into an ImuReading."""
-    if len(block) not in (_DATA_LEN, _FUSION_DATA_LEN):
+    unpack = _UNPACK_WORDS.get(len(block))
+    if unpack is None:
         raise ValueError(
             f"BNO055 data block is {len(block)} bytes, want {_DATA_LEN} or {_FUSION_DATA_LEN}"
         )
-    raw = struct.unpack(f"<{len(block) // 2}h", block)
+    raw = unpack(block)
     return ImuReading(
         accel_mps2=_vec3(raw[0:3], 1.0 / _ACCEL_LSB_PER_MPS2),
         mag_ut=_vec3(raw[3:6], 1.0 / _MAG_LSB_PER_UT),
