@@ -281,3 +281,47 @@ def test_a_heading_that_went_stale_restarts_from_the_compass() -> None:
     assert back is not None and back.heading_ok
     off = (back.heading_deg - first.heading_deg + 180.0) % 360.0 - 180.0
     assert abs(off) < 1e-9, f"want the compass's heading after the outage, got {off:.2f} deg off"
+
+
+def test_a_repeated_sample_is_nothing_new_not_fused_nor_valid_nor_a_fault() -> None:
+    """A freeze just under the freeze limits, again and again, must not fly the loops on stale
+    data: a repeat is predicted through, and the sample's age grows as for a silent sensor."""
+    from dataclasses import dataclass
+
+    from hw_sim.scenario import SHIPPED_CONFIG
+    from zodiaq_fw.config import load_config
+    from zodiaq_fw.control.depth_zero import DepthZero
+    from zodiaq_fw.control.estimation import IMU_FROZEN_S, DepthReading, Estimator
+    from zodiaq_fw.daemon import estimator_params
+
+    @dataclass(frozen=True)
+    class Imu:
+        accel_mps2: tuple[float, float, float]
+        mag_ut: tuple[float, float, float]
+        gyro_radps: tuple[float, float, float]
+        fusion_heading_deg: float | None = None
+
+    est = Estimator(estimator_params(load_config(SHIPPED_CONFIG)))
+    est.set_zero(DepthZero(101325.0, None))
+    depth = DepthReading(111000.0, 20.0, 1000, 2000)
+    assert est.add_depth(depth, 0.0) == ""
+    assert est.add_depth(depth, DT_S) == "", "a repeat is not a fault"
+    assert est.depth_valid_s == 0.0, "want a repeated depth sample not counted valid"
+    assert est.add_depth(DepthReading(111001.0, 20.0, 1001, 2000), 2 * DT_S) == ""
+    assert est.depth_valid_s == 2 * DT_S
+    field = (0.0, -22.0, -42.0)
+    turning = Imu((0.0, 0.0, 9.80665), field, (0.0, 0.0, 0.2))
+    assert est.add_imu(turning, 0.0) == ""
+    first = est.step(0.05, 0.05, 0.0)
+    assert first is not None
+    t = 0.05
+    while t < IMU_FROZEN_S - 0.1:  # frozen: the same sample, the robot turning on
+        t += 0.05
+        assert est.add_imu(turning, t) == ""
+        out = est.step(t, 0.05, 0.0)
+    assert est.imu_valid_s == 0.0, "want a repeated IMU sample not counted valid"
+    assert out is not None
+    # Predicted on the gyro's last 0.2 rad/s, not held at the frozen compass's heading (fused,
+    # the repeats kept pulling it back).
+    turned = (out.heading_deg - first.heading_deg + 180.0) % 360.0 - 180.0
+    assert abs(turned) > 0.8 * math.degrees(0.2) * (t - 0.05), turned

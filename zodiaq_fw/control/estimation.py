@@ -226,6 +226,14 @@ G_MPS2 = 9.80665
 ACCEL_TOLERANCE_MPS2 = 3.0  # |accel| this far from g is not a slow robot
 MAG_RANGE_UT = (15.0, 80.0)  # the Earth's field anywhere, after hard-iron removal
 IMU_FROZEN_S = 1.0  # every raw axis unchanged this long: a stuck chip
+# REPEATS_ARE_NOT_NEW: a depth or IMU sample whose raw values are exactly the last one's brings
+# nothing new. It is not fused (the filters predict through it) and not valid (the sample age
+# grows, so a sensor that freezes is lost after sensor_lost_s as a silent one is), but it is a
+# fault only once frozen for DEPTH_FROZEN_S / IMU_FROZEN_S (then the part is set up again).
+# Fused, a freeze just under those limits, again and again, flew the loops on stale data: the
+# believed heading 7.4 deg behind in a turn, a depth step overshooting 3.2 cm. A live BNO055
+# never repeats all 18 bytes (accelerometer and gyro noise); a live MS5837 repeats D1 in about
+# 1 % of samples here (D2 is converted every tenth): those are skipped, which costs nothing.
 # Temperature and humidity both exactly unchanged over three 0.5 Hz readings: a stuck SHT31. Its
 # noise is tens of counts on each word, so a live one repeats both words about once in 6,000
 # readings, and twice running practically never. Three readings span two periods (4 s) give or
@@ -370,9 +378,10 @@ class Estimator:
 
     def add_depth(self, r: DepthReading, t_s: float) -> str:
         """Check and queue one depth reading taken at t_s; returns why it is invalid ("" if ok)."""
-        reason = self._check_depth(r, t_s)
-        if reason:
-            return reason
+        frozen_s = self._depth_freeze.unchanged_for((r.d1, r.d2), t_s)
+        reason = self._check_depth(r, t_s, frozen_s)
+        if reason or frozen_s > 0.0:
+            return reason  # a repeat: see REPEATS_ARE_NOT_NEW
         depth_m = self.depth_of(r.pressure_pa)
         self._last_depth = (t_s, depth_m)
         self.depth_valid_s = t_s
@@ -382,9 +391,10 @@ class Estimator:
 
     def add_imu(self, s: ImuSample, t_s: float) -> str:
         """Check and queue one IMU sample taken at t_s; returns why it is invalid ("" if ok)."""
-        reason = self._check_imu(s, t_s)
-        if reason:
-            return reason
+        frozen_s = self._imu_freeze.unchanged_for((s.accel_mps2, s.mag_ut, s.gyro_radps), t_s)
+        reason = self._check_imu(s, t_s, frozen_s)
+        if reason or frozen_s > 0.0:
+            return reason  # a repeat: see REPEATS_ARE_NOT_NEW
         # A heading that went stale restarts from the compass: predicted on the last yaw rate
         # through a 40 s outage it came back 66 deg off, and took 2 s to converge while valid.
         self._restart_heading = self._restart_heading or t_s - self.imu_valid_s > self.p.fresh_s
@@ -444,10 +454,9 @@ class Estimator:
         )
 
     # -- checks ----------------------------------------------------------------------------
-    def _check_depth(self, r: DepthReading, t_s: float) -> str:
+    def _check_depth(self, r: DepthReading, t_s: float, frozen_s: float) -> str:
         if r.d1 in ADC_RAIL or r.d2 in ADC_RAIL:
             return f"ADC at its rail (D1 {r.d1:#08x}, D2 {r.d2:#08x})"
-        frozen_s = self._depth_freeze.unchanged_for((r.d1, r.d2), t_s)
         if frozen_s >= DEPTH_FROZEN_S:
             return f"raw D1 and D2 unchanged for {frozen_s:.1f} s"
         if self.zero is None:
@@ -484,7 +493,7 @@ class Estimator:
         chain.clear()
         return ""
 
-    def _check_imu(self, s: ImuSample, t_s: float) -> str:
+    def _check_imu(self, s: ImuSample, t_s: float, frozen_s: float) -> str:
         ax, ay, az = s.accel_mps2
         accel = math.sqrt(ax * ax + ay * ay + az * az)
         if abs(accel - G_MPS2) > ACCEL_TOLERANCE_MPS2:
@@ -493,7 +502,6 @@ class Estimator:
         lo, hi = MAG_RANGE_UT
         if not lo <= field_ut <= hi:
             return f"magnetometer magnitude {field_ut:.1f} uT outside {lo:.0f}..{hi:.0f} uT"
-        frozen_s = self._imu_freeze.unchanged_for((s.accel_mps2, s.mag_ut, s.gyro_radps), t_s)
         if frozen_s >= IMU_FROZEN_S:
             return f"raw IMU data unchanged for {frozen_s:.1f} s"
         return ""
