@@ -68,6 +68,7 @@ from zodiaq_fw.notify import SystemdNotifier
 from zodiaq_fw.watchdog import LoopWatchdog
 
 log = logging.getLogger(__name__)
+_T = TypeVar("_T")
 
 TickObserver = Callable[[Mapping[str, Any]], None]
 
@@ -89,6 +90,11 @@ RETRY_S = 0.2
 # fault is ridden through, a brown-out is set up again within a tenth of a second of answering.
 HAT_RETRY_S = 0.1
 HAT_LOST_S = 1.0
+# ... or once it has failed for half of this window (s): a HAT that fails again and again, each
+# time for less than HAT_LOST_S (NACKing 0.9 s of every 1.1 s), leaves its motors undriven most
+# of the time. Ten seconds: a few brown-outs in a row are set up again and ridden through. After
+# a failure it is checked every HAT_RETRY_S for the window (quick checks: 11 bytes each).
+HAT_FLAP_WINDOW_S = 10.0
 # The modem is DEGRADED from its first failed `$?` poll and LOST once it has failed this long (s):
 # a few polls (command_link.RETRY_POLL_S apart) after the ack timeout of the first.
 MODEM_LOST_S = 3.0
@@ -107,7 +113,6 @@ HAT_PARTS = ("hat0", "hat1", "hat2")
 # Every part whose faults are reported (once each way) and whose health is logged.
 PARTS = ("ms5837", "bno055", "sht31", *HAT_PARTS, "modem", "motors", "telemetry")
 MIB = 1 << 20
-_T = TypeVar("_T")
 # Longest wait for the camera to close its segment at shutdown (after the motors), s.
 CAMERA_CLOSE_S = 5.0
 
@@ -309,6 +314,7 @@ class Daemon:
         self._health = {part: PartHealth() for part in PARTS}
         for part in HAT_PARTS:
             self._health[part].lost_after_s = HAT_LOST_S
+            self._health[part].flap_window_s = HAT_FLAP_WINDOW_S
         self._health["modem"].lost_after_s = MODEM_LOST_S
         self._loop_stalled = False
         # The dive marker was there at start: a dive was in progress when the last process died.
@@ -766,7 +772,7 @@ class Daemon:
             self._event("fault", msg, level=level, part=part)
 
     def _recovered(self, part: str, msg: str) -> None:
-        if self._health[part].succeeded():
+        if self._health[part].succeeded(asyncio.get_running_loop().time()):
             self._event("recovered", msg, part=part)
 
     # -- sensors ---------------------------------------------------------------------------
@@ -848,7 +854,11 @@ class Daemon:
                     # on a stuck chip, and so may all of them (MotorBank.hat_ok).
                     full = failing[part] or now >= next_full_s[part]
                     failing[part] = not await self._check_hat(part, address, full)
-                    next_s[part] = now + (HAT_RETRY_S if failing[part] else HEALTH_CHECK_S)
+                    # Checked often while it fails, and for HAT_FLAP_WINDOW_S after: a HAT that
+                    # fails again and again is timed to HAT_RETRY_S, so it is lost by its share.
+                    flapping = self._health[part].failing_share(now) > 0.0
+                    often = failing[part] or flapping
+                    next_s[part] = now + (HAT_RETRY_S if often else HEALTH_CHECK_S)
                     if full and not failing[part]:
                         next_full_s[part] = now + FULL_HAT_CHECK_S
             if self.link is not None:
@@ -893,7 +903,7 @@ class Daemon:
     def _snapshot(self, now: float, est: Estimate | None) -> Snapshot:
         """What the safety rules and the pre-arm checks see now."""
         e = self.estimator
-        since = self._counted_from()
+        since = self._counted_from(now)
         env = e.env
         hull_age_s = self._hull_age_s(now)
         env_fresh = env is not None and hull_age_s <= ENV_MAX_AGE_S  # one age for all its uses
@@ -923,18 +933,17 @@ class Daemon:
         )
 
     def _hull_age_s(self, now: float) -> float:
-        """Seconds since the last valid hull reading, counted from ready at the earliest: one age
-        for the hull_sensor_lost failsafe and the sht31 health column."""
+        """Seconds since the last valid hull reading, counted from _counted_from at the earliest:
+        one age for the hull_sensor_lost failsafe and the sht31 health column."""
         env = self.estimator.env
-        return now - max(env.t_s if env is not None else -math.inf, self._counted_from())
+        return now - max(env.t_s if env is not None else -math.inf, self._counted_from(now))
 
-    def _counted_from(self) -> float:
+    def _counted_from(self, now: float) -> float:
         """Where the parts' ages start (loop time, s): ready, or the first tick while never
-        ready (a part dead from the start is lost sensor_lost_s after it)."""
+        ready (a part dead from the start is lost sensor_lost_s after it), or now before it."""
         if self._ready_s is not None:
             return self._ready_s
-        assert self._first_tick_s is not None, "a snapshot before the first tick"
-        return self._first_tick_s
+        return self._first_tick_s if self._first_tick_s is not None else now
 
     async def _tick(self, now: float, dt_s: float, late_s: float = 0.0) -> None:
         """One control tick at loop time now, dt_s after the last; late_s after it was due."""
@@ -1041,6 +1050,7 @@ class Daemon:
         )
 
     def _check_unclean_start(self, now: float, est: Estimate | None) -> None:
+        """Each tick until decided, after a start with the dive marker: surface or not."""
         assert self._first_tick_s is not None
         depth_m = est.depth_m if est is not None else None
         waited_s = now - self._first_tick_s

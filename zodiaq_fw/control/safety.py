@@ -19,7 +19,8 @@ remember (the humidity baseline and slope window, how long the hull has been hot
 |                     | (3600)                                                        | MOTORS_OFF |
 | depth_sensor_lost   | no valid depth sample for sensor_lost_s (1)                   | SURFACE    |
 | imu_lost            | no valid IMU sample for sensor_lost_s (1)                     | NO_HEADING |
-| motor_hat_lost      | a motor HAT stops answering and re-initialising fails; with   | SURFACE    |
+| motor_hat_lost      | a motor HAT stops answering and re-initialising fails (for 1  | SURFACE    |
+|                     | s, or half of the last 10 s: daemon.HAT_FLAP_WINDOW_S); with  |            |
 |                     | hat_lost_action: continue and the other motors still holding  | (NONE)     |
 |                     | depth and heading, reported only (its motors are left out)    |            |
 | loop_stall          | no control tick for loop_stall_s (1): the watchdog thread     | SURFACE    |
