@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from hw_sim.runner import run_scenario
-from hw_sim.scenario import Scenario, TimedCommand, TimedSignal, load_scenario
+from hw_sim.scenario import Scenario, TimedCommand, TimedSignal, load_scenario, parse_scenario
 from tests.scenarios.runs import RUNS_DIR
 from zodiaq_fw.link.commands import CalibrateCommand, CalibrationKind
 from zodiaq_fw.logs import read_telemetry
@@ -217,27 +217,34 @@ def test_the_motors_stray_field_is_measured_and_taken_out_of_the_compass(seed: i
     assert before > 3.0 and after <= 2.0, (before, after)
 
 
-# -- a failsafe during a pulse ------------------------------------------------------------------
-PULSE_FAULT = """
-name: selftest-imu-lost
-duration_s: 90
-seed: 1
-start: {depth_m: 1.0, heading_deg: 0}
-commands:
-  - {at_s: 0, cmd: hold}
-  - {at_s: 5, cmd: calibrate, what: motors, settle_s: 80}
-events:
-  - {at_s: 15, fault: {device: bno055, kind: garbage, duration_s: 30}}
-score_from_s: 5
-"""
+# -- faults during a self-test ------------------------------------------------------------------
+def with_faults(
+    name: str, duration_s: float, faults: list[tuple[float, str, str, float]], tmp_path: Path
+) -> dict:
+    """The shipped self-test's run (HOLD at 1 m, `calibrate motors` at 5 s) for duration_s, with
+    faults (at_s, device, kind, duration_s); its summary."""
+    scenario = {
+        "name": name,
+        "duration_s": duration_s,
+        "seed": 1,
+        "start": {"depth_m": 1.0, "heading_deg": 0},
+        "commands": [
+            {"at_s": 0, "cmd": "hold"},
+            {"at_s": 5, "cmd": "calibrate", "what": "motors", "settle_s": duration_s - 10},
+        ],
+        "events": [
+            {"at_s": at_s, "fault": {"device": device, "kind": kind, "duration_s": fault_s}}
+            for at_s, device, kind, fault_s in faults
+        ],
+        "score_from_s": 5,
+    }
+    return run_scenario(parse_scenario(scenario, name), seed=1, log_dir=tmp_path)
 
 
 def test_the_imu_lost_during_a_pulse_ends_it_and_the_depth_is_held(tmp_path: Path) -> None:
     # imu_lost keeps the mode and leaves no heading: the pulse must end on a depth hold, not run
     # on for max_direct_s (it once drove the robot from 1 m to the floor).
-    path = tmp_path / "selftest-imu-lost.yaml"
-    path.write_text(PULSE_FAULT)
-    s = run_scenario(load_scenario(str(path)), seed=1, log_dir=tmp_path)
+    s = with_faults("selftest-imu-lost", 90, [(15, "bno055", "garbage", 30)], tmp_path)
     assert [f["kind"] for f in s["failsafes"]] == ["imu_lost"], s["failsafes"]
     log = read_telemetry(s["log"])
     mission_s = log["t_s"] - (log["t_s"][-1] - s["sim_s"])
@@ -251,25 +258,9 @@ def test_the_imu_lost_during_a_pulse_ends_it_and_the_depth_is_held(tmp_path: Pat
 # The shipped self-test with HAT 0x60 browning out (0.9 s, under the 1 s that makes it lost) three
 # times in each of M1's pulses: a 0.7 pulse's inrush on a weak supply may do that. Once M1 read as
 # dead (and was declared failed), once as weak at 0.65.
-BROWN_OUTS = """\
-name: selftest-hat-brown-outs
-duration_s: 600
-seed: 1
-start: {depth_m: 1.0, heading_deg: 0}
-commands:
-  - {at_s: 0, cmd: hold}
-  - {at_s: 5, cmd: calibrate, what: motors, settle_s: 590}
-events:
-""" + "".join(
-    f"  - {{at_s: {t}, fault: {{device: hat0, kind: reset, duration_s: 0.9}}}}\n"
-    for t in (14.5, 15.6, 16.7, 30.4, 31.5, 32.6)
-)
-
-
 def test_hat_brown_outs_in_a_pulse_fly_it_again_and_condemn_no_motor(tmp_path: Path) -> None:
-    path = tmp_path / "selftest-hat-brown-outs.yaml"
-    path.write_text(BROWN_OUTS)
-    s = run_scenario(load_scenario(str(path)), seed=1, log_dir=tmp_path)
+    resets = [(at_s, "hat0", "reset", 0.9) for at_s in (14.5, 15.6, 16.7, 30.4, 31.5, 32.6)]
+    s = with_faults("selftest-hat-brown-outs", 600, resets, tmp_path)
     run_dir = Path(s["log"]).parent
     again = [e["msg"] for e in events(run_dir, "helm") if "flown again" in e["msg"]]
     assert again and all(" M1 " in m for m in again), again

@@ -2,6 +2,7 @@
 
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -245,26 +246,35 @@ def test_after_a_gap_depth_is_back_only_on_samples_that_agree() -> None:
     assert DEPTH_CONFIRM_AFTER_S < t
 
 
-def test_a_heading_that_went_stale_restarts_from_the_compass() -> None:
-    """Predicted through an outage on the last yaw rate, the heading drifts; the first fix after
-    it is taken whole, not blended in at mag_gain (it once came back 66 deg off, valid)."""
-    from dataclasses import dataclass
+@dataclass(frozen=True)
+class Imu:
+    """An IMU sample as the estimator takes it (the driver's ImuReading has these fields)."""
 
+    accel_mps2: tuple[float, float, float]
+    mag_ut: tuple[float, float, float]
+    gyro_radps: tuple[float, float, float]
+    fusion_heading_deg: float | None = None
+
+
+def _estimator():  # type: ignore[no-untyped-def]
+    """The shipped config's estimator, zeroed at the standard atmosphere."""
     from hw_sim.scenario import SHIPPED_CONFIG
     from zodiaq_fw.config import load_config
     from zodiaq_fw.control.depth_zero import DepthZero
-    from zodiaq_fw.control.estimation import DepthReading, Estimator
+    from zodiaq_fw.control.estimation import Estimator
     from zodiaq_fw.daemon import estimator_params
-
-    @dataclass(frozen=True)
-    class Imu:
-        accel_mps2: tuple[float, float, float]
-        mag_ut: tuple[float, float, float]
-        gyro_radps: tuple[float, float, float]
-        fusion_heading_deg: float | None = None
 
     est = Estimator(estimator_params(load_config(SHIPPED_CONFIG)))
     est.set_zero(DepthZero(101325.0, None))
+    return est
+
+
+def test_a_heading_that_went_stale_restarts_from_the_compass() -> None:
+    """Predicted through an outage on the last yaw rate, the heading drifts; the first fix after
+    it is taken whole, not blended in at mag_gain (it once came back 66 deg off, valid)."""
+    from zodiaq_fw.control.estimation import DepthReading
+
+    est = _estimator()
     est.add_depth(DepthReading(111000.0, 20.0, 1000, 2000), 0.0)
     field = (0.0, -22.0, -42.0)
     turning = Imu((0.0, 0.0, 9.80665), field, (0.0, 0.0, 0.2))  # the gyro says it turns
@@ -286,23 +296,9 @@ def test_a_heading_that_went_stale_restarts_from_the_compass() -> None:
 def test_a_repeated_sample_is_nothing_new_not_fused_nor_valid_nor_a_fault() -> None:
     """A freeze just under the freeze limits, again and again, must not fly the loops on stale
     data: a repeat is predicted through, and the sample's age grows as for a silent sensor."""
-    from dataclasses import dataclass
+    from zodiaq_fw.control.estimation import IMU_FROZEN_S, DepthReading
 
-    from hw_sim.scenario import SHIPPED_CONFIG
-    from zodiaq_fw.config import load_config
-    from zodiaq_fw.control.depth_zero import DepthZero
-    from zodiaq_fw.control.estimation import IMU_FROZEN_S, DepthReading, Estimator
-    from zodiaq_fw.daemon import estimator_params
-
-    @dataclass(frozen=True)
-    class Imu:
-        accel_mps2: tuple[float, float, float]
-        mag_ut: tuple[float, float, float]
-        gyro_radps: tuple[float, float, float]
-        fusion_heading_deg: float | None = None
-
-    est = Estimator(estimator_params(load_config(SHIPPED_CONFIG)))
-    est.set_zero(DepthZero(101325.0, None))
+    est = _estimator()
     depth = DepthReading(111000.0, 20.0, 1000, 2000)
     assert est.add_depth(depth, 0.0) == ""
     assert est.add_depth(depth, DT_S) == "", "a repeat is not a fault"
