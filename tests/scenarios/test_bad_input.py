@@ -10,6 +10,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -20,6 +21,10 @@ from hw_sim.runner import SimRunError, run_scenario
 from hw_sim.scenario import load_scenario
 from hw_sim.world import SimWorld
 from zodiaq_fw import cli as fw_cli
+from zodiaq_fw.command_link import CommandLink
+from zodiaq_fw.config import load_config
+from zodiaq_fw.daemon import Daemon
+from zodiaq_fw.errors import DeviceNotFoundError
 
 from .realtime import start_realtime_idle
 
@@ -457,3 +462,20 @@ def test_run_refuses_an_unwritable_log_dir_with_exit_2(
 def test_fw_usage_error_is_one_line(capsys: pytest.CaptureFixture[str]) -> None:
     code, line = in_process(fw_cli.main, capsys, "run", "--bogus")
     assert code == 2 and line == "zodiaq-fw: error: unrecognized arguments: --bogus (see --help)"
+
+
+def test_a_start_mid_dive_takes_a_missing_serial_device_and_the_driver_waits_for_it(
+    tmp_path: Path,
+) -> None:
+    """On deck a missing modem stops the start (above); mid-dive (the dive marker present) the
+    link is built anyway, and the driver opens the device once it is there."""
+    daemon = Daemon.__new__(Daemon)  # only what building the link touches
+    daemon.cfg = load_config(write_config(tmp_path))
+    daemon.platform = SimpleNamespace(
+        modem_port="/dev/ttyNOPE0", file_worker=SimpleNamespace(call=None)
+    )  # type: ignore[assignment]
+    daemon._unclean_start = False
+    with pytest.raises(DeviceNotFoundError, match="/dev/ttyNOPE0 does not exist"):
+        daemon._build_link()
+    daemon._unclean_start = True
+    assert isinstance(daemon._build_link(), CommandLink)

@@ -35,22 +35,25 @@ WANT = {
 }
 
 
-def _run(device: str, tmp_path: Path) -> dict[str, Any]:
+def _run(device: str, preset: str | None, tmp_path: Path) -> dict[str, Any]:
     """The shipped scenario (its MS5837 dies between the kill and the restart), or the same with
-    another part dying."""
+    another part dying; preset: the plant's (as_built: a robot that is not the firmware's model)."""
     text = (SCENARIOS / f"{NAME}.yaml").read_text()
     assert text.count("device: ms5837") == 1
-    name = f"{NAME}-{device}"
+    name = f"{NAME}-{device}-{preset}"
     data = yaml.safe_load(text.replace("device: ms5837", f"device: {device}"))
     data["name"] = name
+    if preset is not None:
+        data["plant"] = {"preset": preset}
     return run_scenario(parse_scenario(data, name), seed=1, log_dir=tmp_path)
 
 
+@pytest.mark.parametrize("preset", [None, "as_built"])
 @pytest.mark.parametrize("device", list(WANT))
 def test_a_restart_mid_dive_with_a_dead_part_starts_without_it_and_surfaces(
-    device: str, tmp_path: Path
+    device: str, preset: str | None, tmp_path: Path
 ) -> None:
-    s = _run(device, tmp_path)
+    s = _run(device, preset, tmp_path)
     assert s["restarts"] == 1, f"want one restart (no failed starts), got {s['restarts']}"
     restarted = Path(s["log"]).parent / "restart-1"
     events = [json.loads(x) for x in (restarted / "events.jsonl").open()]
