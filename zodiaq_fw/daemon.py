@@ -991,8 +991,7 @@ class Daemon:
         else:
             self._recovered("motors", "motors answer again")
         if self.helm.mission is not None:  # a self-test's pulse must be driven to be judged
-            driven = self.motors.last_throttles
-            self.helm.undriven(now, [m for m, t in enumerate(driven, start=1) if t != t])
+            self.helm.driven(now, self.motors.last_throttles)
         self._log_tick(now, est, sp, out, late_s)
 
     def _watch_motors(

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
+import math
 from pathlib import Path
 
 import numpy as np
@@ -257,6 +258,11 @@ def test_a_motor_not_driven_throughout_a_pulse_is_uncertain_and_sets_no_scale() 
     assert report.model_ratio == pytest.approx(1.0, abs=0.05)
 
 
+def _not_driven(*motors: int) -> tuple[float, ...]:
+    """What reached the motors, as the daemon passes it: NaN for the motors not driven."""
+    return tuple(math.nan if m in motors else 0.0 for m in range(1, 13))
+
+
 def _fly(mission: MotorSelfTest, undriven_in: set[int]) -> list[int]:
     """Fly the mission on a still robot; the pulses numbered in undriven_in (0, 1, ...: in the
     order flown) see their motor not driven for one tick in their middle. The motors pulsed."""
@@ -270,8 +276,8 @@ def _fly(mission: MotorSelfTest, undriven_in: set[int]) -> list[int]:
         if pulsing and t >= mid_s:
             pulsing = False
             if len(flown) - 1 in undriven_in:
-                mission.undriven(t, [flown[-1]])
-        mission.undriven(t, [])  # every tick: the driven ones
+                mission.driven(t, _not_driven(flown[-1]))
+        mission.driven(t, _not_driven())  # every tick: all driven
         t += TICK_S
     return flown
 
@@ -295,11 +301,12 @@ def test_a_brown_out_found_just_after_a_pulse_counts_for_it() -> None:
     while not mission.pulses or mission._pulse is not None:
         mission.step(t, still(), 2.5)
         t += TICK_S
-    mission.undriven(t + SELFTEST_UNDRIVEN_AFTER_S + TICK_S, [1])  # too late: another fault
+    too_late_s = t + SELFTEST_UNDRIVEN_AFTER_S + TICK_S  # another fault
+    mission.driven(too_late_s, _not_driven(1))
     assert mission.pulses[0].driven
-    mission.undriven(t, [2])  # another motor
+    mission.driven(t, _not_driven(2))  # another motor
     assert mission.pulses[0].driven
-    mission.undriven(t + SELFTEST_UNDRIVEN_AFTER_S / 2, [1])
+    mission.driven(t + SELFTEST_UNDRIVEN_AFTER_S / 2, _not_driven(1))
     assert not mission.pulses[0].driven
 
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 from zodiaq_fw.config import SafetyConfig
@@ -205,7 +205,7 @@ class Helm:
         heading_ok = est is not None and est.heading_ok
         if action is Action.MOTORS_OFF:
             self.modes.idle()
-        elif self.firings and any(f.action is Action.SURFACE for f in self.firings):
+        elif any(f.action is Action.SURFACE for f in self.firings):
             # On firing only: the operator may still STOP the motors afterwards.
             self.modes.surface(est.heading_deg if est is not None and heading_ok else math.nan)
         if self.modes.mode is Mode.DIRECT and not self._allowed(MotorsCommand):
@@ -221,9 +221,8 @@ class Helm:
                     self._mission_camera(cmd.action)
                 else:
                     self._motion(cmd, now_s, est)
-            if isinstance(self.mission, MotorSelfTest):
-                self.notes += self.mission.notes
-                self.mission.notes.clear()
+            self.notes += self.mission.notes
+            self.mission.notes.clear()
             if self.mission.done:
                 if isinstance(self.mission, CompassCalibration):
                     self._compass_result = self.mission.result
@@ -276,10 +275,11 @@ class Helm:
         result, self._compass_result = self._compass_result, None
         return result
 
-    def undriven(self, now_s: float, motors: list[int]) -> None:
-        """The motors (1..12) not driven this tick: a self-test does not judge a pulse of one."""
+    def driven(self, now_s: float, throttles: Sequence[float]) -> None:
+        """What reached the motors this tick (motor 1 first, NaN: not driven): a self-test does
+        not judge a pulse whose motor was not driven."""
         if isinstance(self.mission, MotorSelfTest):
-            self.mission.undriven(now_s, motors)
+            self.mission.driven(now_s, throttles)
 
     def take_selftest(self) -> SelftestReport | str | None:
         """A motor self-test finished since the last call: the report, or why there is none."""

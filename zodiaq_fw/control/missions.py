@@ -96,6 +96,7 @@ class Mission:
     started_s: float | None = None
     next_index: int = 0
     done: bool = False
+    notes: list[str] = field(default_factory=list)  # for the event log, taken by the helm
 
     def step(self, now_s: float, est: Estimate, max_depth_m: float) -> list[Command]:
         if self.started_s is None:
@@ -230,13 +231,13 @@ class MotorSelfTest(Mission):
     _quiet_since_s: float | None = None  # all motors off before a pulse since then
     _recent: deque[tuple[float, Sample]] = field(default_factory=deque)
     retries: int = 0  # pulses flown again (not driven throughout)
-    notes: list[str] = field(default_factory=list)  # for the event log, taken by the helm
     _ended_s: float = -math.inf  # when the last pulse ended
 
-    def undriven(self, now_s: float, motors: Sequence[int]) -> None:
-        """The motors (1..12) not driven in this tick (the daemon's, after its write)."""
+    def driven(self, now_s: float, throttles: Sequence[float]) -> None:
+        """What reached the motors in this tick (the daemon's, after its write; motor 1 first,
+        NaN: not driven): a pulse whose motor was not driven is marked so."""
         last = self.pulses[-1] if self.pulses else None
-        if last is None or last.motor not in motors:
+        if last is None or not math.isnan(throttles[last.motor - 1]):
             return
         if self._pulse is last or now_s - self._ended_s <= SELFTEST_UNDRIVEN_AFTER_S:
             last.driven = False
