@@ -63,27 +63,25 @@ class CascadeAxis:
     gains: CascadeGains
     integral: float = field(default=0.0)
 
-    def _rate_terms(self, error: float) -> tuple[float, float]:
-        """The two bounds on the rate setpoint's magnitude besides rate_max: the proportional
-        one, kp |e|, and the braking one, sqrt(2 accel_max |e|)."""
+    def _rate(self, error: float) -> tuple[float, bool]:
+        """The rate setpoint (units/s) for a position error, braking-limited and capped, and
+        whether the proportional term, not a limit, sets it (the linear region)."""
         g = self.gains
         error_abs = abs(error)
-        return g.kp_per_s * error_abs, math.sqrt(2.0 * g.accel_max * error_abs)
+        proportional = g.kp_per_s * error_abs
+        limit = min(g.rate_max, math.sqrt(2.0 * g.accel_max * error_abs))
+        return math.copysign(min(proportional, limit), error), proportional <= limit
 
     def rate_setpoint(self, error: float) -> float:
         """Rate setpoint (units/s) for a position error, braking-limited and capped."""
-        proportional, braking = self._rate_terms(error)
-        return math.copysign(min(self.gains.rate_max, proportional, braking), error)
+        return self._rate(error)[0]
 
     def update(self, error: float, rate: float, dt_s: float, granted: bool) -> float:
         """Output for this tick. granted: the previous output was fully allocated."""
         g = self.gains
-        # The bounds once for both uses (each tick, each axis), as rate_setpoint takes them.
-        proportional, braking = self._rate_terms(error)
-        rate_sp = math.copysign(min(g.rate_max, proportional, braking), error)
-        # Linear region: the proportional term, not a limit, sets the rate (no integration while
-        # the setpoint is capped or braking-limited, i.e. mid-step).
-        linear_region = proportional <= min(g.rate_max, braking)
+        # No integration outside the linear region: while the setpoint is capped or
+        # braking-limited, i.e. mid-step.
+        rate_sp, linear_region = self._rate(error)
         if granted and linear_region and dt_s > 0.0:
             stiffness = g.inertia * g.kv_per_s * g.kp_per_s
             self.integral += g.ki_per_s * stiffness * error * dt_s
